@@ -1,0 +1,46 @@
+//! # tiltlens — a physically based tilted-lens image simulator
+//!
+//! tiltlens renders 3-D scenes through a camera whose lens and sensor rotate about independent
+//! pivots, using the pupil-centric geometric model of I. Sinharoy, P. Rangarajan and
+//! M. P. Christensen, "A Geometric Model for Independently Tilted Lens and Sensor with
+//! Application for Omnifocus Imaging", Applied Optics 56(9), D37 (2017).
+//!
+//! ## Data flow (one module per stage)
+//! [`optics`] (pure math of the paper) → [`prescription`] (real lenses, surface-by-surface ray
+//! tracing: the ground truth for the model) → `camera` (rays from sensor samples) → `scene` +
+//! `accel` (geometry, materials, lights; `accel` is the only module that imports `obvhs`) →
+//! `integrator` → `film` → `sweep` / `fusion` / cross-check.
+//!
+//! ## Conventions (the contract with users; tested in `tests/conventions.rs`)
+//! - **Units.** Lengths in millimetres (`_mm`), angles in degrees at every interface (`_deg`),
+//!   radians inside. Scene files in other units (glTF: metres) are scaled on load.
+//! - **Camera frame {C}.** Origin at the lens pivot. +z is the nominal optical axis pointing from
+//!   the lens towards the sensor; the scene lies at z < 0. +y up, +x right as seen from the camera
+//!   looking at the scene (right-handed; the axes of a glTF/OpenGL camera, which looks down −z).
+//! - **Pupils.** Entrance and exit pupil centres sit at `d_e` and `d̂_e` along the optical axis
+//!   from the pivot (signed, negative towards the scene); `d = d̂_e − d_e`. Pupil magnification
+//!   `m_p` = exit-pupil diameter / entrance-pupil diameter > 0.
+//! - **Tilts.** `tilt_x_deg = α` turns the axis (or a plane normal) from +z towards +y;
+//!   `tilt_y_deg` from +z towards +x. `R = Rx(−tilt_x) · Ry(tilt_y)`, so
+//!   `R · ẑ = (sin ty, sin tx cos ty, cos tx cos ty)`. Every interface that takes angles also
+//!   takes an explicit row-major 3 x 3 matrix (columns = the rotated frame's axes in {C}); the
+//!   matrix wins if both are given. The lens rotates about the origin of {C}; the sensor about
+//!   `t_i = [0, 0, ẑ_o]`; the object plane about `[0, 0, z_o]`.
+//! - **Sensor frame {I}.** Origin at the sensor pivot, axes = first two columns of `R_i`, in mm.
+//!   Eq. 12 image points are in {I}.
+//! - **Images are upright.** The optical image is inverted; output images are shown as a
+//!   photographer sees the scene: pixel column grows with −x_I, pixel row (top row 0) grows with
+//!   +y_I, pixel centres at half-integers. See [`sensor_grid::SensorGrid`].
+//! - **Colour.** Renders are linear Rec.709 RGB (EXR float32); PNG is sRGB-encoded and clamped.
+//!   Colour textures are sRGB and decoded to linear on load. Pixel filter: box.
+
+pub mod error;
+pub mod optics;
+pub mod prescription;
+pub mod sensor_grid;
+
+pub use error::{Error, Result};
+pub mod camera;
+pub mod raster;
+pub mod sampler;
+pub mod scene;
