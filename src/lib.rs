@@ -44,3 +44,4 @@ pub mod camera;
 pub mod raster;
 pub mod sampler;
 pub mod scene;
+pub mod film;
