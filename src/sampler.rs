@@ -1,9 +1,32 @@
 //! Per-sample random numbers, seeded from (pixel, sample index, seed) only, so an image does not
 //! depend on the thread count or the order in which pixels are rendered.
 //!
-//! PLACEHOLDER API (the film/sampler helper replaces the internals and adds scrambled Sobol):
-//! `PixelSampler::new(kind, pixel_index, sample_index, seed)`, then `next_1d()` / `next_2d()`
-//! draw successive dimensions in [0, 1).
+//! ## Sobol' (default)
+//! A 64-dimensional Sobol' sequence with the direction numbers of S. Joe and F. Y. Kuo,
+//! "Constructing Sobol sequences with better two-dimensional projections", SIAM J. Sci. Comput.
+//! 30, 2635–2654 (2008), file `new-joe-kuo-6.21201` (dimensions 2–64 transcribed into
+//! [`JOE_KUO`]; dimension 1 is van der Corput). Points are generated in natural (not Gray-code)
+//! order: point i is the XOR of the direction numbers selected by the bits of i.
+//!
+//! Randomisation follows B. Burley, "Practical Hash-based Owen Scrambling", JCGT 9(4), 2020:
+//! - the sample index is shuffled per pixel by a nested uniform (Owen) scramble of its bits, so
+//!   neighbouring pixels use different, decorrelated parts of the sequence. For i < 2^k this maps
+//!   the first 2^k indices onto one aligned block of 2^k indices, and such a block of a Sobol'
+//!   sequence is a digitally shifted copy of the first one, so every power-of-two prefix of a
+//!   pixel's samples keeps the net (stratification) properties;
+//! - every value is Owen-scrambled with a seed hashed from (pixel, dimension, seed). The 32
+//!   scrambled bits are completed with 21 hashed random low bits (what a full-depth Owen
+//!   scramble does to digits beyond the sequence's precision).
+//!
+//! The Owen scramble is the Laine–Karras style hash permutation of reversed bits
+//! (Burley 2020, §3–4); each output bit depends only on the more significant input bits and the
+//! seed, which is exactly a nested uniform scramble in base 2.
+//!
+//! Dimensions ≥ 64 and sample indices ≥ 2^32 fall back to hashed independent numbers.
+//! The camera consumes dimensions 0–3 (pixel jitter 2, pupil 2), the integrator the rest.
+//!
+//! ## Independent
+//! Every (pixel, index, dimension, seed) is hashed to 53 random bits.
 
 /// Which sample sequence to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -14,6 +37,177 @@ pub enum SamplerKind {
     Independent,
 }
 
+/// Number of Sobol' dimensions with direction numbers (beyond: hashed independent numbers).
+pub const SOBOL_DIMENSIONS: usize = 64;
+
+/// Joe–Kuo `new-joe-kuo-6.21201`, dimensions 2..=64, as (s = degree of the primitive polynomial,
+/// a = its inner coefficients as bits, m_1..m_s initial direction numbers).
+pub const JOE_KUO: [(u32, u32, &[u32]); SOBOL_DIMENSIONS - 1] = [
+    (1, 0, &[1]),
+    (2, 1, &[1, 3]),
+    (3, 1, &[1, 3, 1]),
+    (3, 2, &[1, 1, 1]),
+    (4, 1, &[1, 1, 3, 3]),
+    (4, 4, &[1, 3, 5, 13]),
+    (5, 2, &[1, 1, 5, 5, 17]),
+    (5, 4, &[1, 1, 5, 5, 5]),
+    (5, 7, &[1, 1, 7, 11, 19]),
+    (5, 11, &[1, 1, 5, 1, 1]),
+    (5, 13, &[1, 1, 1, 3, 11]),
+    (5, 14, &[1, 3, 5, 5, 31]),
+    (6, 1, &[1, 3, 3, 9, 7, 49]),
+    (6, 13, &[1, 1, 1, 15, 21, 21]),
+    (6, 16, &[1, 3, 1, 13, 27, 49]),
+    (6, 19, &[1, 1, 1, 15, 7, 5]),
+    (6, 22, &[1, 3, 1, 15, 13, 25]),
+    (6, 25, &[1, 1, 5, 5, 19, 61]),
+    (7, 1, &[1, 3, 7, 11, 23, 15, 103]),
+    (7, 4, &[1, 3, 7, 13, 13, 15, 69]),
+    (7, 7, &[1, 1, 3, 13, 7, 35, 63]),
+    (7, 8, &[1, 3, 5, 9, 1, 25, 53]),
+    (7, 14, &[1, 3, 1, 13, 9, 35, 107]),
+    (7, 19, &[1, 3, 1, 5, 27, 61, 31]),
+    (7, 21, &[1, 1, 5, 11, 19, 41, 61]),
+    (7, 28, &[1, 3, 5, 3, 3, 13, 69]),
+    (7, 31, &[1, 1, 7, 13, 1, 19, 1]),
+    (7, 32, &[1, 3, 7, 5, 13, 19, 59]),
+    (7, 37, &[1, 1, 3, 9, 25, 29, 41]),
+    (7, 41, &[1, 3, 5, 13, 23, 1, 55]),
+    (7, 42, &[1, 3, 7, 3, 13, 59, 17]),
+    (7, 50, &[1, 3, 1, 3, 5, 53, 69]),
+    (7, 55, &[1, 1, 5, 5, 23, 33, 13]),
+    (7, 56, &[1, 1, 7, 7, 1, 61, 123]),
+    (7, 59, &[1, 1, 7, 9, 13, 61, 49]),
+    (7, 62, &[1, 3, 3, 5, 3, 55, 33]),
+    (8, 14, &[1, 3, 1, 15, 31, 13, 49, 245]),
+    (8, 21, &[1, 3, 5, 15, 31, 59, 63, 97]),
+    (8, 22, &[1, 3, 1, 11, 11, 11, 77, 249]),
+    (8, 38, &[1, 3, 1, 11, 27, 43, 71, 9]),
+    (8, 47, &[1, 1, 7, 15, 21, 11, 81, 45]),
+    (8, 49, &[1, 3, 7, 3, 25, 31, 65, 79]),
+    (8, 50, &[1, 3, 1, 1, 19, 11, 3, 205]),
+    (8, 52, &[1, 1, 5, 9, 19, 21, 29, 157]),
+    (8, 56, &[1, 3, 7, 11, 1, 33, 89, 185]),
+    (8, 67, &[1, 3, 3, 3, 15, 9, 79, 71]),
+    (8, 70, &[1, 3, 7, 11, 15, 39, 119, 27]),
+    (8, 84, &[1, 1, 3, 1, 11, 31, 97, 225]),
+    (8, 97, &[1, 1, 1, 3, 23, 43, 57, 177]),
+    (8, 103, &[1, 3, 7, 7, 17, 17, 37, 71]),
+    (8, 115, &[1, 3, 1, 5, 27, 63, 123, 213]),
+    (8, 122, &[1, 1, 3, 5, 11, 43, 53, 133]),
+    (9, 8, &[1, 3, 5, 5, 29, 17, 47, 173, 479]),
+    (9, 13, &[1, 3, 3, 11, 3, 1, 109, 9, 69]),
+    (9, 16, &[1, 1, 1, 5, 17, 39, 23, 5, 343]),
+    (9, 22, &[1, 3, 1, 5, 25, 15, 31, 103, 499]),
+    (9, 25, &[1, 1, 1, 11, 11, 17, 63, 105, 183]),
+    (9, 44, &[1, 1, 5, 11, 9, 29, 97, 231, 363]),
+    (9, 47, &[1, 1, 5, 15, 19, 45, 41, 7, 383]),
+    (9, 52, &[1, 3, 7, 7, 31, 19, 83, 137, 221]),
+    (9, 55, &[1, 1, 1, 3, 23, 15, 111, 223, 83]),
+    (9, 59, &[1, 1, 5, 13, 31, 15, 55, 25, 161]),
+    (9, 62, &[1, 1, 3, 13, 25, 47, 39, 87, 257]),
+];
+
+/// Direction numbers V[dim][bit] (left-aligned, 32 bits), built at compile time with the
+/// Bratley–Fox recurrence as Joe & Kuo state it:
+/// V_i = V_{i−s} ⊕ (V_{i−s} >> s) ⊕ ⊕_{k=1}^{s−1} a_k V_{i−k}.
+static DIRECTIONS: [[u32; 32]; SOBOL_DIMENSIONS] = build_directions();
+
+const fn build_directions() -> [[u32; 32]; SOBOL_DIMENSIONS] {
+    let mut v = [[0u32; 32]; SOBOL_DIMENSIONS];
+    let mut j = 0;
+    while j < 32 {
+        v[0][j] = 1u32 << (31 - j);
+        j += 1;
+    }
+    let mut d = 1;
+    while d < SOBOL_DIMENSIONS {
+        let (s, a, m) = JOE_KUO[d - 1];
+        let s = s as usize;
+        let mut i = 0;
+        while i < 32 {
+            if i < s {
+                v[d][i] = m[i] << (31 - i);
+            } else {
+                let mut x = v[d][i - s] ^ (v[d][i - s] >> s);
+                let mut k = 1;
+                while k < s {
+                    if (a >> (s - 1 - k)) & 1 == 1 {
+                        x ^= v[d][i - k];
+                    }
+                    k += 1;
+                }
+                v[d][i] = x;
+            }
+            i += 1;
+        }
+        d += 1;
+    }
+    v
+}
+
+/// The direction numbers of one Sobol' dimension (0-based), left-aligned; `None` beyond the table.
+pub fn sobol_direction_numbers(dim: usize) -> Option<&'static [u32; 32]> {
+    DIRECTIONS.get(dim)
+}
+
+/// Unscrambled Sobol' point `index` (natural order) in dimension `dim` (0-based, < 64), as a
+/// 32-bit fixed-point fraction.
+pub fn sobol_u32(index: u32, dim: usize) -> u32 {
+    let v = &DIRECTIONS[dim];
+    let mut x = 0u32;
+    let mut i = index;
+    let mut bit = 0;
+    while i != 0 {
+        if i & 1 == 1 {
+            x ^= v[bit];
+        }
+        i >>= 1;
+        bit += 1;
+    }
+    x
+}
+
+/// Laine–Karras style permutation (Burley 2020, Listing 1 constants): each output bit depends on
+/// the input bits at or below it and the seed; bijective.
+#[inline]
+fn laine_karras(mut x: u32, seed: u32) -> u32 {
+    x = x.wrapping_add(seed);
+    x ^= x.wrapping_mul(0x6c50_b47c);
+    x ^= x.wrapping_mul(0xb82f_1e52);
+    x ^= x.wrapping_mul(0xc7af_e638);
+    x ^= x.wrapping_mul(0x8d22_f6e6);
+    x
+}
+
+/// Nested uniform (Owen) scramble in base 2 of a 32-bit fraction: bit b of the result is bit b
+/// of `x` flipped by a function of the more significant bits and the seed.
+#[inline]
+pub fn owen_scramble(x: u32, seed: u32) -> u32 {
+    laine_karras(x.reverse_bits(), seed).reverse_bits()
+}
+
+/// SplitMix64 finaliser: a strong 64-bit mixer for deriving seeds.
+#[inline]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Hash of four words, chained through the mixer (order matters, so no symmetric collisions).
+#[inline]
+fn hash4(a: u64, b: u64, c: u64, d: u64) -> u64 {
+    let mut h = mix64(a ^ 0x243f_6a88_85a3_08d3);
+    h = mix64(h ^ b.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    h = mix64(h ^ c.wrapping_mul(0xc2b2_ae3d_27d4_eb4f));
+    mix64(h ^ d.wrapping_mul(0x1656_67b1_9e37_79f9))
+}
+
+const TWO_POW_M53: f64 = 1.0 / (1u64 << 53) as f64;
+const TWO_POW_M32: f64 = 1.0 / (1u64 << 32) as f64;
+const TWO_POW_M21: f64 = 1.0 / (1u64 << 21) as f64;
+
 /// The random-number source for one camera sample.
 #[derive(Clone, Debug)]
 pub struct PixelSampler {
@@ -22,28 +216,55 @@ pub struct PixelSampler {
     index: u64,
     seed: u64,
     dim: u32,
-}
-
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
-    z ^ (z >> 31)
+    /// Per-pixel hash of (pixel, seed), the root of every scramble seed.
+    pixel_hash: u64,
+    /// The shuffled Sobol' index (valid when `index < 2^32`).
+    sobol_index: u32,
 }
 
 impl PixelSampler {
     pub fn new(kind: SamplerKind, pixel_index: u64, sample_index: u64, seed: u64) -> Self {
-        PixelSampler { kind, pixel: pixel_index, index: sample_index, seed, dim: 0 }
+        let pixel_hash = hash4(seed, pixel_index, 0x5eed, 0);
+        let sobol_index = owen_scramble(sample_index as u32, (pixel_hash >> 32) as u32);
+        PixelSampler { kind, pixel: pixel_index, index: sample_index, seed, dim: 0, pixel_hash, sobol_index }
     }
+
     pub fn kind(&self) -> SamplerKind {
         self.kind
     }
+
+    /// The dimension the next call to [`next_1d`](Self::next_1d) draws.
+    pub fn dimension(&self) -> u32 {
+        self.dim
+    }
+
+    /// Hashed independent number in [0, 1) for (pixel, index, dimension, seed).
+    fn independent(&self, dim: u32) -> f64 {
+        let h = hash4(self.seed ^ 0x1d3f_0001, self.pixel, self.index, dim as u64);
+        (h >> 11) as f64 * TWO_POW_M53
+    }
+
     /// Next dimension in [0, 1).
     pub fn next_1d(&mut self) -> f64 {
-        let h = mix64(self.seed ^ mix64(self.pixel.wrapping_mul(0x9e3779b97f4a7c15) ^ mix64(self.index ^ ((self.dim as u64) << 40))));
-        self.dim += 1;
-        (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        let dim = self.dim;
+        self.dim = self.dim.wrapping_add(1);
+        match self.kind {
+            SamplerKind::Independent => self.independent(dim),
+            SamplerKind::Sobol => {
+                if (dim as usize) >= SOBOL_DIMENSIONS || self.index > u32::MAX as u64 {
+                    return self.independent(dim);
+                }
+                let h = mix64(self.pixel_hash ^ (dim as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                let x = owen_scramble(sobol_u32(self.sobol_index, dim as usize), h as u32);
+                // 21 hashed low bits below the 32 scrambled ones; (x + r) < 2^32 exactly, so < 1.
+                let low = mix64(h ^ self.index) >> 43;
+                (x as f64 + low as f64 * TWO_POW_M21) * TWO_POW_M32
+            }
+        }
     }
+
     pub fn next_2d(&mut self) -> (f64, f64) {
-        (self.next_1d(), self.next_1d())
+        let a = self.next_1d();
+        (a, self.next_1d())
     }
 }

@@ -108,10 +108,7 @@ impl LensSpec {
     /// prescription path.
     pub fn resolve(&self, base: Option<&Path>) -> Result<(PupilLens, LensPose)> {
         let lens = if let Some(p) = &self.prescription {
-            let path = match base {
-                Some(b) if p.is_relative() => b.join(p),
-                _ => p.clone(),
-            };
+            let path = resolve_relative(base, p);
             let l = crate::prescription::load_pupil_lens(&path)?;
             let pivot = match &self.pivot_mm {
                 None => l.entrance_pupil_mm,
@@ -196,6 +193,14 @@ pub fn parse_request<T: serde::de::DeserializeOwned>(text: &str, source: &Path) 
     })
 }
 
+/// A relative path is looked up beside the request file first, then in the working directory.
+pub fn resolve_relative(base: Option<&Path>, p: &Path) -> PathBuf {
+    match base {
+        Some(b) if p.is_relative() && b.join(p).exists() => b.join(p),
+        _ => p.to_path_buf(),
+    }
+}
+
 fn base_dir(source: &Path) -> Option<&Path> {
     source.parent().filter(|p| !p.as_os_str().is_empty())
 }
@@ -228,10 +233,7 @@ pub fn image_points(text: &str, source: &Path) -> Result<Value> {
         out["image_points_px"] = json!(px);
     }
     if let Some(p) = &req.lens.prescription {
-        let path = match base_dir(source) {
-            Some(b) if p.is_relative() => b.join(p),
-            _ => p.clone(),
-        };
+        let path = resolve_relative(base_dir(source), p);
         out["traced_image_points_mm"] = json!(traced_points(&path, pivot_from_vertex(&req.lens, &lens, &path)?, &pose, &sensor, &req.points_mm)?);
     }
     Ok(out)
@@ -333,13 +335,30 @@ pub fn homography(text: &str, source: &Path) -> Result<Value> {
     Ok(out)
 }
 
-/// Real chief rays through a prescription onto the sensor (ground truth beside Eq. 12).
-fn traced_points(path: &Path, _pivot_from_vertex_mm: f64, _pose: &LensPose, _sensor: &SensorPose, _points: &[[f64; 3]]) -> Result<Vec<[f64; 2]>> {
-    Err(Error::unsupported(path, "tracing is being wired"))
+/// Real chief rays through a prescription onto the sensor (ground truth beside Eq. 12):
+/// each ray is aimed through the stop centre, traced surface by surface, and met with the
+/// sensor plane. A point whose chief ray cannot be aimed or traced gets `null`.
+fn traced_points(path: &Path, pivot_from_vertex_mm: f64, pose: &LensPose, sensor: &SensorPose, points: &[[f64; 3]]) -> Result<Vec<Option<[f64; 2]>>> {
+    use crate::prescription::trace::{intersect_sensor, LensPlacement, Tracer};
+    let rx = crate::prescription::load_prescription(path)?;
+    let tracer = Tracer::new(&rx)?;
+    let placement = LensPlacement::new(pose.rotation, pivot_from_vertex_mm);
+    Ok(points
+        .iter()
+        .map(|p| {
+            let ray = tracer.chief_ray(&placement, glam::DVec3::from_array(*p)).ok()?;
+            intersect_sensor(&ray, sensor).map(|v| v.to_array())
+        })
+        .collect())
 }
 
-/// `tiltlens lens PRESCRIPTION`: the paraxial analysis as JSON.
+/// `tiltlens lens PRESCRIPTION`: the paraxial analysis as JSON (positions from the first
+/// surface vertex, +z towards the image).
 pub fn lens_analysis(path: &Path) -> Result<Value> {
-    let lens = crate::prescription::load_pupil_lens(path)?;
-    Ok(json!({ "prescription": path.display().to_string(), "pupil_lens_from_first_vertex": lens_json(&lens, &LensPose::default()) }))
+    let rx = crate::prescription::load_prescription(path)?;
+    let analysis = crate::prescription::paraxial::analyse(&rx)?;
+    let mut v = serde_json::to_value(&analysis).map_err(|e| Error::parse(path, e.to_string()))?;
+    v["prescription"] = json!(path.display().to_string());
+    v["surfaces"] = json!(rx.surfaces.len());
+    Ok(v)
 }

@@ -1,0 +1,272 @@
+//! Image registration by a known homography (paper §4.A, Eq. 22 and its general form).
+//!
+//! When the lens turns about its entrance pupil, every frame of a tilt sweep is related to the
+//! reference frame by one 3 x 3 inter-image homography (see [`crate::optics::homography`]);
+//! registration is then a single resampling of each frame, with no iterative estimation. This
+//! module does that resampling.
+//!
+//! Conventions: continuous pixel coordinates, x to the right (column), y down (row), pixel
+//! centres at half-integers, so pixel (col, row) covers [col, col+1) x [row, row+1). The matrix
+//! `dst_from_src` maps homogeneous source pixel coordinates to destination pixel coordinates
+//! (glam matrices are column-major: `DMat3::from_cols_array(&row_major).transpose()` builds one
+//! from rows). Each destination pixel centre p is pulled from the source at
+//! `inverse(dst_from_src) · p` (inverse mapping, so every destination pixel gets one value).
+//!
+//! Resampling is separable interpolation with clamp-to-edge indexing. No anti-alias prefilter is
+//! applied, so strong minifications (scale < ~0.7) alias; Eq. 22 scales are within a few per cent
+//! of one. Kernels: bilinear (blurs), Keys cubic convolution with a = −1/2 (R. Keys, IEEE
+//! Trans. ASSP 29(6), 1981: reproduces quadratics, third-order accurate) and Lanczos-3
+//! (windowed sinc, weights renormalised to sum to one; the default, since it blurs least).
+
+use crate::error::{Error, Result};
+use crate::raster::Image;
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+
+/// Interpolation kernel used by [`warp_homography`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Resampler {
+    /// 2 x 2 taps; low-pass (blurs by up to a quarter-pixel-wide tent at half-pixel offsets).
+    Bilinear,
+    /// Keys cubic convolution, a = −0.5 (Catmull-Rom), 4 x 4 taps.
+    Bicubic,
+    /// Lanczos windowed sinc with 3 lobes, 6 x 6 taps.
+    #[default]
+    Lanczos3,
+}
+
+impl Resampler {
+    /// Half-width of the kernel support in pixels.
+    pub fn radius(self) -> usize {
+        match self {
+            Resampler::Bilinear => 1,
+            Resampler::Bicubic => 2,
+            Resampler::Lanczos3 => 3,
+        }
+    }
+}
+
+/// Kernel value at distance `t` (pixels) from the sample point.
+fn kernel(r: Resampler, t: f64) -> f64 {
+    let a = t.abs();
+    match r {
+        Resampler::Bilinear => (1.0 - a).max(0.0),
+        Resampler::Bicubic => {
+            // Keys (1981) eq. 15 with a = -1/2.
+            if a < 1.0 {
+                1.5 * a * a * a - 2.5 * a * a + 1.0
+            } else if a < 2.0 {
+                -0.5 * a * a * a + 2.5 * a * a - 4.0 * a + 2.0
+            } else {
+                0.0
+            }
+        }
+        Resampler::Lanczos3 => {
+            if a < 1e-12 {
+                1.0
+            } else if a < 3.0 {
+                let pa = std::f64::consts::PI * a;
+                3.0 * pa.sin() * (pa / 3.0).sin() / (pa * pa)
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+/// Taps along one axis: first source index (unclamped) and up to 6 weights summing to one.
+/// `u` is the continuous coordinate in index space (pixel centre of index i at u = i).
+fn taps(r: Resampler, u: f64) -> (i64, [f64; 6], usize) {
+    let n = 2 * r.radius();
+    let base = u.floor() as i64 - (r.radius() as i64 - 1);
+    let mut w = [0.0; 6];
+    let mut sum = 0.0;
+    if r == Resampler::Lanczos3 {
+        // Tap k sits at distance a_k = f + 2 − k (f = frac(u)); sin(π a_k) = (−1)^k sin(π f) and
+        // sin(π a_k / 3) follows from the angle-addition formula: 3 trig calls instead of 12.
+        let f = u - u.floor();
+        let pi = std::f64::consts::PI;
+        let s1 = (pi * f).sin();
+        let (s3, c3) = (pi * f / 3.0).sin_cos();
+        const ROT: [(f64, f64); 6] = [
+            // (cos, sin) of π(2 − k)/3 for k = 0..5
+            (-0.5, 0.866_025_403_784_438_6),
+            (0.5, 0.866_025_403_784_438_6),
+            (1.0, 0.0),
+            (0.5, -0.866_025_403_784_438_6),
+            (-0.5, -0.866_025_403_784_438_6),
+            (-1.0, 0.0),
+        ];
+        for (k, wk) in w.iter_mut().enumerate() {
+            let a = f + 2.0 - k as f64;
+            *wk = if a.abs() < 1e-9 {
+                1.0
+            } else {
+                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                let sin_a3 = s3 * ROT[k].0 + c3 * ROT[k].1;
+                3.0 * sign * s1 * sin_a3 / (pi * pi * a * a)
+            };
+            sum += *wk;
+        }
+    } else {
+        for (k, wk) in w.iter_mut().enumerate().take(n) {
+            *wk = kernel(r, u - (base + k as i64) as f64);
+            sum += *wk;
+        }
+    }
+    // Lanczos weights do not sum exactly to one; renormalise so flat fields stay flat.
+    if sum.abs() > 1e-12 {
+        for wk in w.iter_mut().take(n) {
+            *wk /= sum;
+        }
+    }
+    (base, w, n)
+}
+
+/// Fraction of the unit pixel box centred on coordinate `c` that lies inside [0, len]
+/// (1 inside, 0.5 on the border, 0 beyond half a pixel outside).
+fn box_inside(c: f64, len: f64) -> f64 {
+    let lo = (c - 0.5).max(0.0);
+    let hi = (c + 0.5).min(len);
+    (hi - lo).clamp(0.0, 1.0)
+}
+
+/// Sample `src` at continuous pixel coordinates (x, y) (centres at half-integers), clamp to edge.
+pub fn sample(src: &Image, x: f64, y: f64, r: Resampler) -> [f32; 3] {
+    let (w, h) = (src.width as i64, src.height as i64);
+    if w == 0 || h == 0 {
+        return [0.0; 3];
+    }
+    let (bx, wx, nx) = taps(r, x - 0.5);
+    let (by, wy, ny) = taps(r, y - 0.5);
+    let mut acc = [0.0f64; 3];
+    if bx >= 0 && by >= 0 && bx + nx as i64 <= w && by + ny as i64 <= h {
+        // Interior: no clamping.
+        let (bx, by, wu) = (bx as usize, by as usize, w as usize);
+        for (j, &wyj) in wy.iter().enumerate().take(ny) {
+            let row = &src.data[(by + j) * wu + bx..(by + j) * wu + bx + nx];
+            let mut racc = [0.0f64; 3];
+            for (p, &wxi) in row.iter().zip(&wx[..nx]) {
+                racc[0] += wxi * p[0] as f64;
+                racc[1] += wxi * p[1] as f64;
+                racc[2] += wxi * p[2] as f64;
+            }
+            acc[0] += wyj * racc[0];
+            acc[1] += wyj * racc[1];
+            acc[2] += wyj * racc[2];
+        }
+        return [acc[0] as f32, acc[1] as f32, acc[2] as f32];
+    }
+    for (j, &wyj) in wy.iter().enumerate().take(ny) {
+        if wyj == 0.0 {
+            continue;
+        }
+        let row = (by + j as i64).clamp(0, h - 1) as usize * w as usize;
+        let mut racc = [0.0f64; 3];
+        for (i, &wxi) in wx.iter().enumerate().take(nx) {
+            if wxi == 0.0 {
+                continue;
+            }
+            let p = src.data[row + (bx + i as i64).clamp(0, w - 1) as usize];
+            racc[0] += wxi * p[0] as f64;
+            racc[1] += wxi * p[1] as f64;
+            racc[2] += wxi * p[2] as f64;
+        }
+        acc[0] += wyj * racc[0];
+        acc[1] += wyj * racc[1];
+        acc[2] += wyj * racc[2];
+    }
+    [acc[0] as f32, acc[1] as f32, acc[2] as f32]
+}
+
+/// Warp `src` into an `out_w` x `out_h` destination with the homography `dst_from_src`.
+///
+/// Returns the warped image and a per-pixel coverage in [0, 1]: the fraction of a unit pixel box
+/// around the source point that lies inside the source image (1 = fully inside, 0 = the source
+/// point is more than half a pixel outside, or behind the projective horizon). Pixels with zero
+/// coverage are set to zero; partially covered ones hold clamp-to-edge values.
+///
+/// Errors: a non-finite or singular matrix, or a source image whose data length does not match
+/// its size.
+pub fn warp_homography(
+    src: &Image,
+    dst_from_src: DMat3,
+    out_w: u32,
+    out_h: u32,
+    resampler: Resampler,
+) -> Result<(Image, Vec<f32>)> {
+    check_image("warp.src", src)?;
+    if !dst_from_src.is_finite() {
+        return Err(Error::invalid("warp.dst_from_src", format!("{dst_from_src:?}"), "must be finite"));
+    }
+    let det = dst_from_src.determinant();
+    let scale = dst_from_src.to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if det.is_nan() || det.abs() <= 1e-14 * scale.powi(3) {
+        return Err(Error::Singular(format!("warp homography {dst_from_src:?} is singular (det = {det:e})")));
+    }
+    let src_from_dst = dst_from_src.inverse();
+    // For a source point s, (dst_from_src · s).z = w_s and src_from_dst · p = s / w_s, so the
+    // sign of q.z tells on which side of the projective horizon the source point lies. Keep the
+    // side of the source centre; the other side maps "through infinity" and is not covered.
+    let c = DVec3::new(src.width as f64 * 0.5, src.height as f64 * 0.5, 1.0);
+    let w_sign = (dst_from_src * c).z.signum();
+    let (ow, oh) = (out_w as usize, out_h as usize);
+    let mut out = Image::new(out_w, out_h);
+    let mut cov = vec![0.0f32; ow * oh];
+    let (sw, sh) = (src.width as f64, src.height as f64);
+    out.data
+        .par_chunks_mut(ow.max(1))
+        .zip(cov.par_chunks_mut(ow.max(1)))
+        .enumerate()
+        .for_each(|(row, (orow, crow))| {
+            for col in 0..ow {
+                let p = DVec3::new(col as f64 + 0.5, row as f64 + 0.5, 1.0);
+                let q = src_from_dst * p;
+                if q.z * w_sign <= 0.0 || q.z.is_nan() {
+                    continue;
+                }
+                let (x, y) = (q.x / q.z, q.y / q.z);
+                if !(x.is_finite() && y.is_finite()) {
+                    continue;
+                }
+                let cv = box_inside(x, sw) * box_inside(y, sh);
+                if cv <= 0.0 {
+                    continue;
+                }
+                crow[col] = cv as f32;
+                orow[col] = sample(src, x, y, resampler);
+            }
+        });
+    Ok((out, cov))
+}
+
+/// Check that an image's data length matches its size (public fields can disagree).
+pub(crate) fn check_image(key: &str, img: &Image) -> Result<()> {
+    let n = img.width as usize * img.height as usize;
+    if img.data.len() != n {
+        return Err(Error::invalid(
+            key,
+            format!("{} x {} with {} pixels", img.width, img.height, img.data.len()),
+            "data length must equal width * height",
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_lanczos_taps_match_the_kernel() {
+        for i in 0..=1000 {
+            let u = -3.0 + i as f64 * 0.01237;
+            let (base, w, n) = taps(Resampler::Lanczos3, u);
+            let direct: Vec<f64> = (0..n).map(|k| kernel(Resampler::Lanczos3, u - (base + k as i64) as f64)).collect();
+            let s: f64 = direct.iter().sum();
+            for k in 0..n {
+                assert!((w[k] - direct[k] / s).abs() < 1e-12, "u {u} tap {k}: {} vs {}", w[k], direct[k] / s);
+            }
+        }
+    }
+}

@@ -1,0 +1,266 @@
+//! Files written by tiltlens: OpenEXR renders with optional AOV layers, sRGB PNG previews and
+//! JSON sidecars — all written atomically.
+//!
+//! **Atomic writes** (ARCHITECTURE.md): the bytes go to `NAME.tmp-<pid>` in the destination's own
+//! directory (so the final `rename` stays within one file system and is atomic on POSIX), are
+//! flushed and synced, and only then renamed over `NAME`. Any error on the way removes the
+//! temporary file, so a reader sees either the old file, or the complete new one, never half of it.
+//!
+//! **EXR** (via the `exr` crate): one single-part scan-line image, ZIP-compressed (lossless),
+//! every channel float32 linear. Channel names:
+//! - `R`, `G`, `B`: the rendered image (linear Rec.709);
+//! - `Z`: mean first-hit depth in mm along the camera ray (the OpenEXR name for depth; +∞ where
+//!   no sample hit);
+//! - `P.x`, `P.y`, `P.z`: mean first-hit world position (mm);
+//! - `N.x`, `N.y`, `N.z`: mean first-hit shading normal;
+//! - `variance.R`, `variance.G`, `variance.B`: variance of each pixel's mean, per channel.
+//!
+//! **PNG**: 8-bit sRGB, linear values clamped to [0, 1] (NaN → 0) and encoded with the sRGB OETF
+//! (IEC 61966-2-1): `12.92 v` for `v ≤ 0.0031308`, else `1.055 v^(1/2.4) − 0.055`, rounded.
+
+use crate::error::{Error, Result};
+use crate::film::Film;
+use crate::raster::Image;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Optional EXR layers beyond RGB.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Layer {
+    Depth,
+    Position,
+    Normal,
+    Variance,
+}
+
+impl Layer {
+    pub const ALL: [Layer; 4] = [Layer::Depth, Layer::Position, Layer::Normal, Layer::Variance];
+
+    /// The EXR channel names of this layer.
+    pub fn channel_names(self) -> &'static [&'static str] {
+        match self {
+            Layer::Depth => &["Z"],
+            Layer::Position => &["P.x", "P.y", "P.z"],
+            Layer::Normal => &["N.x", "N.y", "N.z"],
+            Layer::Variance => &["variance.R", "variance.G", "variance.B"],
+        }
+    }
+}
+
+/// The contents of a tiltlens EXR: RGB plus whichever layers are present.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct ExrLayers {
+    pub rgb: Image,
+    /// Depth (mm), row-major like `rgb`.
+    pub depth: Option<Vec<f32>>,
+    pub position: Option<Image>,
+    pub normal: Option<Image>,
+    pub variance: Option<Image>,
+}
+
+impl ExrLayers {
+    /// The film's mean image plus the requested layers.
+    pub fn from_film(film: &Film, layers: &[Layer]) -> Self {
+        let mut out = ExrLayers { rgb: film.mean_image(), ..Default::default() };
+        for l in layers {
+            match l {
+                Layer::Depth => out.depth = Some(film.depth_layer()),
+                Layer::Position => out.position = Some(film.position_layer()),
+                Layer::Normal => out.normal = Some(film.normal_layer()),
+                Layer::Variance => out.variance = Some(film.variance_image()),
+            }
+        }
+        out
+    }
+}
+
+fn temp_path(path: &Path) -> Result<PathBuf> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| Error::io(path, std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path has no file name")))?;
+    let mut tmp = name.to_os_string();
+    tmp.push(format!(".tmp-{}", std::process::id()));
+    Ok(path.with_file_name(tmp))
+}
+
+/// Write a file atomically: `write` fills a buffered writer on `NAME.tmp-<pid>` (same
+/// directory), which is then synced and renamed to `path`. On any error the temporary file is
+/// removed and `path` is untouched.
+pub fn write_atomic<F>(path: &Path, write: F) -> Result<()>
+where
+    F: FnOnce(&mut BufWriter<File>) -> Result<()>,
+{
+    let tmp = temp_path(path)?;
+    let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let result = (|| {
+        let mut w = BufWriter::new(file);
+        write(&mut w)?;
+        let file = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        drop(file);
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn check_len(path: &Path, what: &str, len: usize, w: u32, h: u32) -> Result<()> {
+    if len != w as usize * h as usize {
+        return Err(Error::invalid(
+            format!("{}: {what}", path.display()),
+            len,
+            format!("has {len} pixels, the image is {w}x{h}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Write a float32 EXR with RGB and whichever layers `layers` holds.
+pub fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
+    use exr::prelude as x;
+    use exr::prelude::traits::WritableImage;
+    let (w, h) = (layers.rgb.width, layers.rgb.height);
+    if w == 0 || h == 0 {
+        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{w}x{h}"), "an EXR needs at least one pixel"));
+    }
+    check_len(path, "rgb", layers.rgb.data.len(), w, h)?;
+    let mut channels: Vec<x::AnyChannel<x::FlatSamples>> = Vec::new();
+    let mut push3 = |names: &[&str], img: &Image, what: &str| -> Result<()> {
+        check_len(path, what, img.data.len(), w, h)?;
+        if (img.width, img.height) != (w, h) {
+            return Err(Error::invalid(format!("{}: {what}", path.display()), format!("{}x{}", img.width, img.height), format!("must match the {w}x{h} image")));
+        }
+        for (c, name) in names.iter().enumerate() {
+            channels.push(x::AnyChannel::new(*name, x::FlatSamples::F32(img.data.iter().map(|p| p[c]).collect())));
+        }
+        Ok(())
+    };
+    push3(&["R", "G", "B"], &layers.rgb, "rgb")?;
+    if let Some(p) = &layers.position {
+        push3(Layer::Position.channel_names(), p, "position")?;
+    }
+    if let Some(n) = &layers.normal {
+        push3(Layer::Normal.channel_names(), n, "normal")?;
+    }
+    if let Some(v) = &layers.variance {
+        push3(Layer::Variance.channel_names(), v, "variance")?;
+    }
+    if let Some(d) = &layers.depth {
+        check_len(path, "depth", d.len(), w, h)?;
+        channels.push(x::AnyChannel::new("Z", x::FlatSamples::F32(d.clone())));
+    }
+    let layer = x::Layer::new(
+        (w as usize, h as usize),
+        x::LayerAttributes::default(),
+        x::Encoding::SMALL_LOSSLESS,
+        x::AnyChannels::sort(x::SmallVec::from_vec(channels)),
+    );
+    let image = x::Image::from_layer(layer);
+    write_atomic(path, |out| {
+        image
+            .write()
+            .to_buffered(SeekWrap(out))
+            .map_err(|e| Error::parse(path, format!("EXR encoding failed: {e}")))
+    })
+}
+
+/// `exr` needs `Write + Seek`; `&mut BufWriter<File>` is both, this only forwards.
+struct SeekWrap<'a>(&'a mut BufWriter<File>);
+impl Write for SeekWrap<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
+}
+impl Seek for SeekWrap<'_> {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.0.seek(pos)
+    }
+}
+
+/// Write the film's mean image plus the requested layers as a float32 EXR.
+pub fn write_exr(path: &Path, film: &Film, layers: &[Layer]) -> Result<()> {
+    write_exr_layers(path, &ExrLayers::from_film(film, layers))
+}
+
+/// Write a plain RGB image as a float32 EXR.
+pub fn write_exr_image(path: &Path, image: &Image) -> Result<()> {
+    write_exr_layers(path, &ExrLayers { rgb: image.clone(), ..Default::default() })
+}
+
+/// Read every channel tiltlens knows from an EXR (first valid layer). `R`, `G`, `B` are required;
+/// a layer is returned when all its channels are present. Any sample type is converted to f32.
+pub fn read_exr_layers(path: &Path) -> Result<ExrLayers> {
+    use exr::prelude::traits::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| match e {
+            exr::error::Error::Io(io) => Error::io(path, io),
+            other => Error::parse(path, format!("not a readable OpenEXR file: {other}")),
+        })?;
+    let layer = &image.layer_data;
+    let (w, h) = (layer.size.width(), layer.size.height());
+    let channel = |name: &str| -> Option<Vec<f32>> {
+        layer.channel_data.list.iter().find(|c| c.name.eq(name)).map(|c| c.sample_data.values_as_f32().collect())
+    };
+    let three = |names: &[&str]| -> Option<Image> {
+        let cs: Vec<Vec<f32>> = names.iter().map(|n| channel(n)).collect::<Option<_>>()?;
+        let data = (0..w * h).map(|i| [cs[0][i], cs[1][i], cs[2][i]]).collect();
+        Some(Image { width: w as u32, height: h as u32, data })
+    };
+    let rgb = three(&["R", "G", "B"]).ok_or_else(|| Error::parse(path, "the EXR has no R, G, B channels"))?;
+    Ok(ExrLayers {
+        rgb,
+        depth: channel("Z"),
+        position: three(Layer::Position.channel_names()),
+        normal: three(Layer::Normal.channel_names()),
+        variance: three(Layer::Variance.channel_names()),
+    })
+}
+
+/// Read the RGB channels of an EXR as a linear image.
+pub fn read_exr_rgb(path: &Path) -> Result<Image> {
+    Ok(read_exr_layers(path)?.rgb)
+}
+
+/// sRGB OETF of a linear value clamped to [0, 1] (NaN → 0), as an 8-bit code.
+pub fn srgb_encode_u8(linear: f32) -> u8 {
+    let v = if linear.is_nan() { 0.0 } else { (linear as f64).clamp(0.0, 1.0) };
+    let e = if v <= 0.0031308 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+    (e * 255.0).round().clamp(0.0, 255.0) as u8
+}
+
+/// Write an 8-bit sRGB PNG of a linear image (clamped; see the module docs).
+pub fn write_png_srgb(path: &Path, image: &Image) -> Result<()> {
+    use image::ImageEncoder;
+    let (w, h) = (image.width, image.height);
+    if w == 0 || h == 0 {
+        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{w}x{h}"), "a PNG needs at least one pixel"));
+    }
+    check_len(path, "rgb", image.data.len(), w, h)?;
+    let bytes: Vec<u8> = image.data.iter().flat_map(|p| p.map(srgb_encode_u8)).collect();
+    write_atomic(path, |out| {
+        image::codecs::png::PngEncoder::new(out)
+            .write_image(&bytes, w, h, image::ExtendedColorType::Rgb8)
+            .map_err(|e| Error::parse(path, format!("PNG encoding failed: {e}")))
+    })
+}
+
+/// Write pretty-printed JSON (with a trailing newline).
+pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+    write_atomic(path, |out| {
+        serde_json::to_writer_pretty(&mut *out, value).map_err(|e| Error::parse(path, format!("JSON serialisation failed: {e}")))?;
+        out.write_all(b"\n").map_err(|e| Error::io(path, e))
+    })
+}

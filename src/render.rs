@@ -1,0 +1,237 @@
+//! The render driver: camera samples → integrator → film, in parallel, deterministically.
+//!
+//! For every pixel (col, row) (pixel index = row · width + col) and sample index s, a
+//! [`PixelSampler`] seeded by (kind, pixel index, s, seed) draws dimensions 0–1 for the position
+//! inside the pixel (box filter) and 2–3 for the pupil; the camera turns them into a ray, and the
+//! caller's integrator `li` (which draws dimensions 4…) returns a [`PathSample`]. The film adds
+//! `ray.weight × rgb`. A vignetted sample (no ray) adds 0 and still counts, so the estimate stays
+//! unbiased for the pixel's full area and pupil.
+//!
+//! **Determinism.** Work is split by image row over a dedicated rayon pool. Each pixel belongs to
+//! exactly one row task and accumulates its samples in sample-index order, and every sample's
+//! random numbers depend only on (pixel, s, seed); the only cross-row reductions are integer
+//! counts and the error estimate, which runs sequentially in pixel order. The image is therefore
+//! bit-identical for any thread count.
+//!
+//! **Passes.** With a time budget or a target relative error, rendering proceeds in passes whose
+//! cumulative sample counts double: 8, 16, 32, … up to `spp` (the cap, always the last pass).
+//! After each pass the driver stops when the estimated relative error ([`Film::relative_error`])
+//! is ≤ the target, when the time budget is spent, or when the next pass is predicted (from the
+//! time per sample so far) to overrun it. Because passes only continue each pixel's sample
+//! sequence, a render stopped after cumulative n samples is bit-identical to a fixed-spp render
+//! with spp = n; and since the cumulative counts are powers of two (×8), Sobol' stratification
+//! holds at every stop. Without budget or target, a single pass of `spp` is rendered.
+
+use crate::camera::{CameraRay, PupilCamera};
+use crate::error::{Error, Result};
+use crate::film::{Film, PathSample};
+use crate::sampler::{PixelSampler, SamplerKind};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+/// Cumulative samples per pixel after the first pass of an adaptive render.
+pub const FIRST_PASS_SPP: u32 = 8;
+
+/// How to render.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RenderOptions {
+    /// Samples per pixel; with a time budget or a target error, the maximum.
+    pub spp: u32,
+    /// Wall-clock budget in seconds (checked between passes).
+    pub time_budget_s: Option<f64>,
+    /// Stop once the image-level relative error estimate is ≤ this.
+    pub target_relative_error: Option<f64>,
+    pub seed: u64,
+    /// Worker threads (`None`: rayon's default, one per core).
+    pub threads: Option<usize>,
+    pub sampler: SamplerKind,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            spp: 64,
+            time_budget_s: None,
+            target_relative_error: None,
+            seed: 0,
+            threads: None,
+            sampler: SamplerKind::Sobol,
+            progress: false,
+        }
+    }
+}
+
+/// Why rendering stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// All `spp` samples were taken.
+    SppReached,
+    /// The time budget was spent (or the next pass would have overrun it).
+    TimeBudget,
+    /// The estimated relative error reached the target.
+    TargetError,
+}
+
+/// What a render produced.
+#[derive(Clone, Debug)]
+pub struct RenderResult {
+    pub film: Film,
+    /// Samples per pixel actually taken (every pixel gets the same number).
+    pub spp_taken: u32,
+    /// Passes rendered, and the cumulative spp after each.
+    pub passes: u32,
+    pub pass_spp: Vec<u32>,
+    pub elapsed_s: f64,
+    /// [`Film::relative_error`] of the final film.
+    pub estimated_relative_error: f64,
+    pub stop_reason: StopReason,
+    /// Samples whose camera ray was vignetted (counted as 0).
+    pub vignetted_samples: u64,
+    /// Samples whose value was not finite (counted as 0).
+    pub invalid_samples: u64,
+    /// Threads in the pool.
+    pub threads: usize,
+}
+
+/// Cumulative spp at the end of each pass: `[spp]` for a fixed render; 8, 16, 32, … capped by
+/// (and ending with) `spp` for an adaptive one.
+pub fn pass_schedule(spp: u32, adaptive: bool) -> Vec<u32> {
+    if !adaptive || spp <= FIRST_PASS_SPP {
+        return vec![spp];
+    }
+    let mut out = Vec::new();
+    let mut s = FIRST_PASS_SPP;
+    while s < spp {
+        out.push(s);
+        s = s.saturating_mul(2);
+    }
+    out.push(spp);
+    out
+}
+
+fn validate(opts: &RenderOptions) -> Result<()> {
+    if opts.spp == 0 {
+        return Err(Error::invalid("render.spp", opts.spp, "must be ≥ 1"));
+    }
+    if let Some(t) = opts.time_budget_s {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(Error::invalid("render.time_budget_s", t, "must be finite and > 0"));
+        }
+    }
+    if let Some(e) = opts.target_relative_error {
+        if !(e.is_finite() && e > 0.0) {
+            return Err(Error::invalid("render.target_relative_error", e, "must be finite and > 0"));
+        }
+    }
+    if opts.threads == Some(0) {
+        return Err(Error::invalid("render.threads", 0, "must be ≥ 1 (omit it for one thread per core)"));
+    }
+    Ok(())
+}
+
+fn progress_bar(show: bool, len: u64) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(Some(len), indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{wide_bar}] {percent:>3}% {msg} (eta {eta})",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Render `camera`'s image with the integrator `li` (see the module docs).
+pub fn render<F>(camera: &PupilCamera, opts: &RenderOptions, li: F) -> Result<RenderResult>
+where
+    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+{
+    validate(opts)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::invalid("render.threads", format!("{:?}", opts.threads), format!("cannot start the thread pool: {e}")))?;
+    let (w, h) = (camera.grid.width_px, camera.grid.height_px);
+    let mut film = Film::new(w, h);
+    let adaptive = opts.time_budget_s.is_some() || opts.target_relative_error.is_some();
+    let schedule = pass_schedule(opts.spp, adaptive);
+    let bar = progress_bar(opts.progress, opts.spp as u64 * h as u64);
+    let vignetted = AtomicU64::new(0);
+    let start = Instant::now();
+
+    let mut done = 0u32;
+    let mut passes = 0u32;
+    let mut pass_spp = Vec::new();
+    let mut stop_reason = StopReason::SppReached;
+    let mut error = f64::INFINITY;
+    for (k, &upto) in schedule.iter().enumerate() {
+        let (s0, s1) = (done, upto);
+        bar.set_message(format!("pass {} ({s1} spp)", k + 1));
+        pool.install(|| {
+            film.pixels.par_chunks_mut(w as usize).enumerate().for_each(|(row, pixels)| {
+                let mut vig = 0u64;
+                for (col, px) in pixels.iter_mut().enumerate() {
+                    let pixel_index = row as u64 * w as u64 + col as u64;
+                    for s in s0..s1 {
+                        let mut sampler = PixelSampler::new(opts.sampler, pixel_index, s as u64, opts.seed);
+                        let (jx, jy) = sampler.next_2d();
+                        let (pu, pv) = sampler.next_2d();
+                        match camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv) {
+                            Some(ray) => {
+                                let sample = li(&ray, &mut sampler);
+                                px.add_sample(ray.weight, &sample);
+                            }
+                            None => {
+                                px.add_vignetted();
+                                vig += 1;
+                            }
+                        }
+                    }
+                }
+                vignetted.fetch_add(vig, Ordering::Relaxed);
+                bar.inc((s1 - s0) as u64);
+            });
+        });
+        done = s1;
+        passes += 1;
+        pass_spp.push(s1);
+        error = film.relative_error();
+        if let Some(target) = opts.target_relative_error {
+            if error <= target {
+                stop_reason = StopReason::TargetError;
+                break;
+            }
+        }
+        if k + 1 == schedule.len() {
+            break;
+        }
+        if let Some(budget) = opts.time_budget_s {
+            let elapsed = start.elapsed().as_secs_f64();
+            let per_spp = elapsed / done as f64;
+            let next = (schedule[k + 1] - done) as f64 * per_spp;
+            if elapsed >= budget || elapsed + next > budget {
+                stop_reason = StopReason::TimeBudget;
+                break;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    let invalid_samples = film.invalid_samples();
+    Ok(RenderResult {
+        film,
+        spp_taken: done,
+        passes,
+        pass_spp,
+        elapsed_s: start.elapsed().as_secs_f64(),
+        estimated_relative_error: error,
+        stop_reason,
+        vignetted_samples: vignetted.into_inner(),
+        invalid_samples,
+        threads: pool.current_num_threads(),
+    })
+}
