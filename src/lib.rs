@@ -53,3 +53,6 @@ pub mod output;
 pub mod render;
 pub mod lights;
 pub mod integrator;
+pub mod pipeline;
+pub mod dataset;
+pub mod sweep;

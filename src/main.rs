@@ -22,6 +22,44 @@ enum Command {
     Homography { request: PathBuf },
     /// Paraxial analysis of a lens prescription (TOML or pbrt lens file).
     Lens { prescription: PathBuf },
+    /// Render a scene file (.toml) or a model (.gltf/.glb/.obj) with its own camera.
+    Render(RenderArgs),
+    /// Write the loaded scene as a Mitsuba 3 scene (for reference/crosscheck.py).
+    ExportMitsuba {
+        scene: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Scene file (.toml) or model (.gltf, .glb, .obj).
+    input: PathBuf,
+    /// Output EXR; the PNG and JSON sidecar are written beside it (x.exr → x.png, x.json).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    #[arg(long)]
+    spp: Option<u32>,
+    #[arg(long)]
+    threads: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Wall-clock budget (s); stops between passes.
+    #[arg(long)]
+    time_budget: Option<f64>,
+    /// Stop when the estimated relative error reaches this.
+    #[arg(long)]
+    target_error: Option<f64>,
+    /// Image width for models rendered without a scene file (default 640).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height for models rendered without a scene file (default: keep the camera's aspect).
+    #[arg(long)]
+    height: Option<u32>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 fn read_request(path: &Path) -> Result<(String, PathBuf)> {
@@ -56,7 +94,69 @@ fn run(cli: Cli) -> Result<()> {
             print_json(&c::homography(&text, &src)?)
         }
         Command::Lens { prescription } => print_json(&c::lens_analysis(&prescription)?),
+        Command::Render(args) => render(args),
+        Command::ExportMitsuba { scene, out } => {
+            let ls = tiltlens::scene::description::load_scene_file(&scene)?;
+            tiltlens::mitsuba_export::export_scene(&ls.scene, &ls.camera, ls.render.max_depth, ls.render.spp, &out)?;
+            print_json(&serde_json::json!({ "exported": out.display().to_string(), "triangles": ls.scene.triangles.len() }))
+        }
     }
+}
+
+fn is_scene_file(p: &Path) -> bool {
+    p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("toml"))
+}
+
+fn render(a: RenderArgs) -> Result<()> {
+    use tiltlens::scene::description as d;
+    let ls = if is_scene_file(&a.input) {
+        d::load_scene_file(&a.input)?
+    } else {
+        d::load_model_as_scene(&a.input, a.width.unwrap_or(0), a.height.unwrap_or(0))?
+    };
+    let mut settings = ls.render.clone();
+    if let Some(v) = a.spp {
+        settings.spp = v;
+    }
+    if let Some(v) = a.seed {
+        settings.seed = v;
+    }
+    if a.threads.is_some() {
+        settings.threads = a.threads;
+    }
+    if a.time_budget.is_some() {
+        settings.time_budget_s = a.time_budget;
+    }
+    if a.target_error.is_some() {
+        settings.target_relative_error = a.target_error;
+    }
+    let exr = match a.output {
+        Some(o) => o.with_extension("exr"),
+        None if is_scene_file(&a.input) => ls.output.path.clone(),
+        None => PathBuf::from("out").join(a.input.file_stem().unwrap_or_default()).with_extension("exr"),
+    };
+    let accel = tiltlens::accel::Accel::build(&ls.scene)?;
+    let result = tiltlens::pipeline::render_scene(&ls.scene, &accel, &ls.camera, &settings, !a.quiet)?;
+    let layers: Vec<tiltlens::output::Layer> = ls.output.layers.clone();
+    let sidecar = serde_json::json!({
+        "software": { "name": "tiltlens", "version": env!("CARGO_PKG_VERSION") },
+        "input": a.input.display().to_string(),
+        "camera": ls.camera_desc,
+        "render_settings": settings,
+        "result": tiltlens::pipeline::render_summary(&result),
+        "exr_channels": "R,G,B (+ Z: depth mm, P.x/P.y/P.z, N.x/N.y/N.z, variance.R/G/B when requested)",
+    });
+    tiltlens::pipeline::write_render(&exr, &result, &layers, &sidecar)?;
+    if !a.quiet {
+        eprintln!(
+            "tiltlens: wrote {} ({} spp, {:.2} s, estimated relative error {:.4})",
+            exr.display(),
+            result.spp_taken,
+            result.elapsed_s,
+            result.estimated_relative_error
+        );
+    }
+    Ok(())
 }
 
 fn main() {

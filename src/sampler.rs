@@ -154,16 +154,12 @@ pub fn sobol_direction_numbers(dim: usize) -> Option<&'static [u32; 32]> {
 /// Unscrambled Sobol' point `index` (natural order) in dimension `dim` (0-based, < 64), as a
 /// 32-bit fixed-point fraction.
 pub fn sobol_u32(index: u32, dim: usize) -> u32 {
+    // Branch-free over all 32 bits: the scrambled indices have random bits, so a data-dependent
+    // branch per bit mispredicts about half the time (it was most of the render time).
     let v = &DIRECTIONS[dim];
     let mut x = 0u32;
-    let mut i = index;
-    let mut bit = 0;
-    while i != 0 {
-        if i & 1 == 1 {
-            x ^= v[bit];
-        }
-        i >>= 1;
-        bit += 1;
+    for (bit, d) in v.iter().enumerate() {
+        x ^= d & 0u32.wrapping_sub((index >> bit) & 1);
     }
     x
 }
@@ -257,7 +253,8 @@ impl PixelSampler {
                 let h = mix64(self.pixel_hash ^ (dim as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
                 let x = owen_scramble(sobol_u32(self.sobol_index, dim as usize), h as u32);
                 // 21 hashed low bits below the 32 scrambled ones; (x + r) < 2^32 exactly, so < 1.
-                let low = mix64(h ^ self.index) >> 43;
+                // They only dither below 2^-32, so the scramble seed's unused high bits suffice.
+                let low = h >> 43;
                 (x as f64 + low as f64 * TWO_POW_M21) * TWO_POW_M32
             }
         }

@@ -106,3 +106,113 @@ pub struct Scene {
     /// Constant environment radiance (linear RGB) seen by rays that leave the scene.
     pub environment: [f32; 3],
 }
+
+pub mod description;
+pub mod gltf;
+pub mod obj;
+pub mod texture;
+
+/// How a model file's coordinates become world millimetres: `world = placement_mm · (mm_per_unit · p)`.
+/// Used by the glTF and OBJ loaders. Light intensities in the file are multiplied by
+/// `mm_per_unit²` (point/spot: irradiance I cosθ / r² with r in file units becomes r in mm), so a
+/// model and its lights scaled together light their surfaces exactly as before.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoadTransform {
+    /// Millimetres per file unit (glTF metres: 1000).
+    pub mm_per_unit: f64,
+    /// Placement after the unit scale (an affine transform in mm; normally rigid).
+    pub placement_mm: glam::DMat4,
+}
+
+impl LoadTransform {
+    pub fn new(mm_per_unit: f64) -> Self {
+        LoadTransform { mm_per_unit, placement_mm: glam::DMat4::IDENTITY }
+    }
+    /// The full file → world matrix.
+    pub fn world_from_file(&self) -> glam::DMat4 {
+        self.placement_mm * glam::DMat4::from_scale(glam::DVec3::splat(self.mm_per_unit))
+    }
+}
+
+impl Scene {
+    /// Axis-aligned bounds (min, max) of the vertices referenced by triangles, or `None` for an
+    /// empty scene.
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        let mut it = self.triangles.iter().flat_map(|t| t.v).filter_map(|i| self.positions.get(i as usize));
+        let first = *it.next()?;
+        Some(it.fold((first, first), |(lo, hi), p| (lo.min(*p), hi.max(*p))))
+    }
+
+    /// The interpolated shading normal of triangle `tri` at barycentrics (b1, b2) (weights of
+    /// vertices 1 and 2), or `None` when the scene or that triangle has no shading normals.
+    /// Loaders give vertices of primitives without normals a zero normal, meaning "flat: use the
+    /// geometric normal"; `normals` is empty when no primitive had any.
+    pub fn shading_normal(&self, tri: usize, b1: f32, b2: f32) -> Option<Vec3> {
+        let t = self.triangles.get(tri)?;
+        let n = |k: usize| self.normals.get(t.v[k] as usize).copied();
+        let (n0, n1, n2) = (n(0)?, n(1)?, n(2)?);
+        let s = n0 * (1.0 - b1 - b2) + n1 * b1 + n2 * b2;
+        (s.length_squared() > 0.0 && s.is_finite()).then(|| s.normalize())
+    }
+
+    /// Check the invariants the renderer relies on: attribute arrays match `positions` (or are
+    /// empty), indices are in range, positions are finite.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        use crate::error::Error;
+        let n = self.positions.len();
+        if !self.normals.is_empty() && self.normals.len() != n {
+            return Err(Error::invalid("scene.normals", self.normals.len(), format!("expected {n} normals (one per vertex) or none")));
+        }
+        if !self.uvs.is_empty() && self.uvs.len() != n {
+            return Err(Error::invalid("scene.uvs", self.uvs.len(), format!("expected {n} texture coordinates (one per vertex) or none")));
+        }
+        if let Some(p) = self.positions.iter().position(|p| !p.is_finite()) {
+            return Err(Error::invalid(format!("scene.positions[{p}]"), format!("{:?}", self.positions[p]), "must be finite"));
+        }
+        for (i, t) in self.triangles.iter().enumerate() {
+            if t.v.iter().any(|&v| v as usize >= n) || t.material as usize >= self.materials.len() {
+                return Err(Error::invalid(format!("scene.triangles[{i}]"), format!("{t:?}"), "vertex or material index out of range"));
+            }
+        }
+        for (i, m) in self.materials.iter().enumerate() {
+            for tex in [m.base_color_texture, m.emission_texture].into_iter().flatten() {
+                if tex as usize >= self.textures.len() {
+                    return Err(Error::invalid(format!("scene.materials[{i}].texture"), tex, "texture index out of range"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Append a material and return its index.
+    pub fn add_material(&mut self, m: Material) -> u32 {
+        self.materials.push(m);
+        (self.materials.len() - 1) as u32
+    }
+
+    /// Append a texture and return its index.
+    pub fn add_texture(&mut self, t: Texture) -> u32 {
+        self.textures.push(t);
+        (self.textures.len() - 1) as u32
+    }
+
+    /// Append one vertex; `normal`/`uv` may be absent. Keeps `normals`/`uvs` either empty or as
+    /// long as `positions` (absent ones are zero: flat / uv (0, 0)).
+    pub fn push_vertex(&mut self, p: Vec3, normal: Option<Vec3>, uv: Option<Vec2>) -> u32 {
+        let i = self.positions.len();
+        if normal.is_some() && self.normals.len() < i {
+            self.normals.resize(i, Vec3::ZERO);
+        }
+        if uv.is_some() && self.uvs.len() < i {
+            self.uvs.resize(i, Vec2::ZERO);
+        }
+        self.positions.push(p);
+        if normal.is_some() || !self.normals.is_empty() {
+            self.normals.push(normal.unwrap_or(Vec3::ZERO));
+        }
+        if uv.is_some() || !self.uvs.is_empty() {
+            self.uvs.push(uv.unwrap_or(Vec2::ZERO));
+        }
+        i as u32
+    }
+}

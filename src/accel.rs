@@ -1,0 +1,686 @@
+//! Ray/scene intersection: an eight-wide compressed BVH (CWBVH, Ylitie, Karras & Laine,
+//! "Efficient Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs", HPG 2017) built by
+//! `obvhs` (PLOC + reinsertion), traversed by our own loop.
+//!
+//! This is the ONLY module that imports `obvhs`. Why our own traversal instead of
+//! `CwBvh::ray_traverse`:
+//! - obvhs's node test clamps the entry distance to a fixed `1e-4` instead of `ray.tmin` and
+//!   replaces zero direction components by `±1/f32::EPSILON`; both break scenes at micrometre
+//!   scale (the project renders from 1e-3 mm to 1e7 mm). We use `ray.tmin`, a huge-but-finite
+//!   inverse direction, and widen the slab exit by `1 + 2γ₃` (pbrt-v4 §6.8.2) so rounding never
+//!   culls a box the ray touches.
+//! - Speed: an 8-wide AVX2 node test (all eight quantised children at once) chosen at run time,
+//!   with a portable scalar fallback; triangle data is reordered into BVH order once after the
+//!   build so leaf tests read memory linearly.
+//!
+//! Triangle test: Möller–Trumbore ("Fast, Minimum Storage Ray/Triangle Intersection", 1997),
+//! double-sided, inclusive edges (u ≥ 0, v ≥ 0, u + v ≤ 1, so a ray through a shared edge hits
+//! at least one of the two triangles), returning barycentrics. A hit is rejected when `t` is
+//! within a conservative bound of the test's own rounding error (the same idea as pbrt-v4's
+//! watertight test, §6.8.4): together with [`offset_ray_origin`] this is what prevents
+//! self-intersection at every scene scale, without a scene-tuned epsilon.
+//!
+//! Barycentric convention: a hit at `(u, v)` is the point `(1 − u − v)·p0 + u·p1 + v·p2`.
+
+use crate::error::{Error, Result};
+use crate::scene::Scene;
+use glam::{Vec3, Vec3A};
+use obvhs::cwbvh::node::CwBvhNode;
+use obvhs::cwbvh::CwBvh;
+use obvhs::BvhBuildParams;
+
+/// A ray segment `origin + t·dir`, `t ∈ [tmin, tmax)`. `dir` need not be unit length (t is in
+/// units of `|dir|`); camera rays are unit so their `t` is a distance in mm.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    pub origin: Vec3,
+    pub dir: Vec3,
+    pub tmin: f32,
+    pub tmax: f32,
+}
+
+impl Ray {
+    /// An unbounded ray (`tmin = 0`, `tmax = ∞`).
+    pub fn new(origin: Vec3, dir: Vec3) -> Ray {
+        Ray { origin, dir, tmin: 0.0, tmax: f32::INFINITY }
+    }
+}
+
+/// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
+/// barycentrics of the hit point (`p = (1 − u − v)·p0 + u·p1 + v·p2`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    pub t: f32,
+    pub triangle: u32,
+    pub u: f32,
+    pub v: f32,
+}
+
+/// BVH build presets (obvhs's, from fastest build to best trees).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum BuildQuality {
+    Fastest,
+    Fast,
+    #[default]
+    Medium,
+    /// Pre-splits large triangles (a triangle may then sit in several leaves).
+    Slow,
+}
+
+impl BuildQuality {
+    fn params(self) -> BvhBuildParams {
+        match self {
+            BuildQuality::Fastest => BvhBuildParams::fastest_build(),
+            BuildQuality::Fast => BvhBuildParams::fast_build(),
+            BuildQuality::Medium => BvhBuildParams::medium_build(),
+            BuildQuality::Slow => BvhBuildParams::slow_build(),
+        }
+    }
+}
+
+/// Triangle in intersection layout: base vertex and the two edges from it.
+#[derive(Clone, Copy, Debug)]
+struct TriData {
+    v0: Vec3A,
+    e1: Vec3A,
+    e2: Vec3A,
+}
+
+impl TriData {
+    fn new(p0: Vec3, p1: Vec3, p2: Vec3) -> TriData {
+        TriData { v0: p0.into(), e1: (p1 - p0).into(), e2: (p2 - p0).into() }
+    }
+}
+
+/// γ_n = nε/(1 − nε) with ε = 2⁻²⁴ (pbrt-v4 Eq. 6.31): bound on n chained f32 roundings.
+pub const fn gamma(n: i32) -> f32 {
+    let e = f32::EPSILON * 0.5;
+    (n as f32 * e) / (1.0 - n as f32 * e)
+}
+
+/// Slab exit widening so that rounding in the box test never culls a touched box.
+const SLAB_WIDEN: f32 = 1.0 + 2.0 * gamma(3);
+
+#[inline(always)]
+fn l1(v: Vec3A) -> f32 {
+    v.abs().element_sum()
+}
+
+/// Möller–Trumbore, double-sided, inclusive edges. Returns `(t, u, v)`.
+///
+/// After the range test the hit is rejected if `t` lies within the rounding-error bound of
+/// its own computation: t = (e2 · (s × e1)) / (e1 · (d × e2)) with s = o − v0; each factor is
+/// a short chain of products and sums, so |Δt| ≤ γ₁₂·(|s|₁ + |t|·|d|₁)·|e1|₁·|e2|₁ / |det|
+/// (the first term from the numerator, the second from the determinant; γ₁₂ covers both
+/// chains with margin). A ray leaving a surface therefore cannot re-hit it at a t that is
+/// pure rounding noise.
+#[inline(always)]
+fn intersect_tri(tri: &TriData, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Option<(f32, f32, f32)> {
+    let pvec = d.cross(tri.e2);
+    let det = tri.e1.dot(pvec);
+    if det == 0.0 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = o - tri.v0;
+    let u = s.dot(pvec) * inv;
+    // Negated comparisons also reject NaN.
+    if !(u >= 0.0 && u <= 1.0) {
+        return None;
+    }
+    let q = s.cross(tri.e1);
+    let v = d.dot(q) * inv;
+    if !(v >= 0.0 && u + v <= 1.0) {
+        return None;
+    }
+    let t = tri.e2.dot(q) * inv;
+    if !(t >= tmin && t < tmax) {
+        return None;
+    }
+    let t_err = gamma(12) * (l1(s) + t * l1(d)) * l1(tri.e1) * l1(tri.e2) * inv.abs();
+    if t <= t_err {
+        return None;
+    }
+    Some((t, u, v))
+}
+
+/// Per-ray constants of the node test.
+#[derive(Clone, Copy)]
+struct RayPre {
+    o: Vec3A,
+    d: Vec3A,
+    inv: [f32; 3],
+    neg: [bool; 3],
+    oct_inv4: u32,
+    tmin: f32,
+}
+
+/// 1/x limited to ±1e20, with the sign that `x < 0` gives (so -0.0 counts as positive, as the
+/// octant does): a finite stand-in for ∞ that cannot make ∞ − ∞ in the slab test.
+#[inline(always)]
+fn safe_inv(x: f32) -> f32 {
+    const BIG: f32 = 1e20;
+    if x < 0.0 {
+        (1.0 / x).max(-BIG)
+    } else if x > 0.0 {
+        (1.0 / x).min(BIG)
+    } else {
+        BIG
+    }
+}
+
+impl RayPre {
+    #[inline(always)]
+    fn new(r: &Ray) -> RayPre {
+        let d = r.dir;
+        // Octant bits as the CWBVH child ordering expects them (inverted sign per axis,
+        // replicated into the four bytes).
+        let oct_inv4 = (if d.x < 0.0 { 0 } else { 0x0404_0404 })
+            | (if d.y < 0.0 { 0 } else { 0x0202_0202 })
+            | (if d.z < 0.0 { 0 } else { 0x0101_0101 });
+        RayPre {
+            o: r.origin.into(),
+            d: d.into(),
+            inv: [safe_inv(d.x), safe_inv(d.y), safe_inv(d.z)],
+            neg: [d.x < 0.0, d.y < 0.0, d.z < 0.0],
+            oct_inv4,
+            tmin: r.tmin.max(0.0),
+        }
+    }
+}
+
+/// Node extent (power of two per axis) from its stored exponents.
+#[inline(always)]
+fn node_extent(n: &CwBvhNode) -> [f32; 3] {
+    [
+        f32::from_bits((n.e[0] as u32) << 23),
+        f32::from_bits((n.e[1] as u32) << 23),
+        f32::from_bits((n.e[2] as u32) << 23),
+    ]
+}
+
+/// Per-axis (entry, exit) plane arrays for this ray's octant.
+#[inline(always)]
+fn axis_planes<'a>(n: &'a CwBvhNode, r: &RayPre) -> [(&'a [u8; 8], &'a [u8; 8]); 3] {
+    let pick = |neg: bool, lo: &'a [u8; 8], hi: &'a [u8; 8]| if neg { (hi, lo) } else { (lo, hi) };
+    [
+        pick(r.neg[0], &n.child_min_x, &n.child_max_x),
+        pick(r.neg[1], &n.child_min_y, &n.child_max_y),
+        pick(r.neg[2], &n.child_min_z, &n.child_max_z),
+    ]
+}
+
+/// Scale/offset that map quantised plane q to ray parameter t = q·a + b.
+#[inline(always)]
+fn node_ray_affine(n: &CwBvhNode, r: &RayPre) -> ([f32; 3], [f32; 3]) {
+    let e = node_extent(n);
+    let p = [n.p.x, n.p.y, n.p.z];
+    let o = [r.o.x, r.o.y, r.o.z];
+    let mut a = [0.0; 3];
+    let mut b = [0.0; 3];
+    for k in 0..3 {
+        a[k] = e[k] * r.inv[k];
+        b[k] = (p[k] - o[k]) * r.inv[k];
+    }
+    (a, b)
+}
+
+/// Which of the eight children the ray segment `[tmin, tmax]` touches (bit c = child slot c).
+#[inline(always)]
+fn child_mask_scalar(n: &CwBvhNode, r: &RayPre, tmax: f32) -> u32 {
+    let (a, b) = node_ray_affine(n, r);
+    let planes = axis_planes(n, r);
+    let mut mask = 0u32;
+    for c in 0..8 {
+        let mut t0 = r.tmin;
+        let mut t1 = tmax;
+        for k in 0..3 {
+            let lo = planes[k].0[c] as f32 * a[k] + b[k];
+            let hi = (planes[k].1[c] as f32 * a[k] + b[k]) * SLAB_WIDEN;
+            t0 = t0.max(lo);
+            t1 = t1.min(hi);
+        }
+        if t0 <= t1 {
+            mask |= 1 << c;
+        }
+    }
+    mask
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn child_mask_avx2(n: &CwBvhNode, r: &RayPre, tmax: f32) -> u32 {
+    use std::arch::x86_64::*;
+    let (a, b) = node_ray_affine(n, r);
+    let planes = axis_planes(n, r);
+    // SAFETY: each plane array is 8 bytes, exactly what _mm_loadl_epi64 reads.
+    let load = |q: &[u8; 8]| unsafe {
+        _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(q.as_ptr() as *const __m128i)))
+    };
+    let mut t0 = _mm256_set1_ps(r.tmin);
+    let mut t1 = _mm256_set1_ps(tmax);
+    let widen = _mm256_set1_ps(SLAB_WIDEN);
+    for k in 0..3 {
+        let ak = _mm256_set1_ps(a[k]);
+        let bk = _mm256_set1_ps(b[k]);
+        let lo = _mm256_fmadd_ps(load(planes[k].0), ak, bk);
+        let hi = _mm256_mul_ps(_mm256_fmadd_ps(load(planes[k].1), ak, bk), widen);
+        t0 = _mm256_max_ps(t0, lo);
+        t1 = _mm256_min_ps(t1, hi);
+    }
+    _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t0, t1)) as u32
+}
+
+/// Expand an 8-bit child hit mask into the CWBVH traversal hit mask: internal children go to
+/// bits 24..32 at their traversal-priority position, leaf triangles to bits 0..24 (unary count
+/// shifted by the leaf's triangle offset).
+#[inline(always)]
+fn expand_hits(n: &CwBvhNode, mut mask8: u32, oct_inv4: u32) -> u32 {
+    let (child_bits8, bit_index8) = n.get_child_and_index_bits(oct_inv4);
+    let mut hits = 0u32;
+    while mask8 != 0 {
+        let c = mask8.trailing_zeros();
+        mask8 &= mask8 - 1;
+        let bits = ((child_bits8 >> (c * 8)) & 0xff) as u32;
+        let idx = ((bit_index8 >> (c * 8)) & 0xff) as u32;
+        hits |= bits << idx;
+    }
+    hits
+}
+
+/// Which node test a traversal uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum NodeTest {
+    Scalar,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+const STACK_SIZE: usize = 64;
+
+/// The acceleration structure for one scene.
+pub struct Accel {
+    bvh: Option<CwBvh>,
+    /// Triangle data in BVH order (`tris[i]` is scene triangle `tri_ids[i]`).
+    tris: Vec<TriData>,
+    tri_ids: Vec<u32>,
+    node_test: NodeTest,
+    triangle_count: usize,
+}
+
+impl std::fmt::Debug for Accel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Accel")
+            .field("triangles", &self.triangle_count)
+            .field("nodes", &self.bvh.as_ref().map_or(0, |b| b.nodes.len()))
+            .field("node_test", &self.node_test)
+            .finish()
+    }
+}
+
+/// Check the scene's triangle indices and vertex positions (user input: no panics later).
+fn validate_scene(scene: &Scene) -> Result<()> {
+    for (i, p) in scene.positions.iter().enumerate() {
+        if !p.is_finite() {
+            return Err(Error::invalid(format!("scene.positions[{i}]"), format!("{p:?}"), "vertex position must be finite"));
+        }
+    }
+    let n = scene.positions.len();
+    for (i, t) in scene.triangles.iter().enumerate() {
+        if t.v.iter().any(|&v| v as usize >= n) {
+            return Err(Error::invalid(
+                format!("scene.triangles[{i}].v"),
+                format!("{:?}", t.v),
+                format!("vertex index out of range (scene has {n} positions)"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn tri_data(scene: &Scene, i: usize) -> TriData {
+    let t = &scene.triangles[i];
+    TriData::new(scene.positions[t.v[0] as usize], scene.positions[t.v[1] as usize], scene.positions[t.v[2] as usize])
+}
+
+impl Accel {
+    /// Build with the default (medium) preset.
+    pub fn build(scene: &Scene) -> Result<Accel> {
+        Accel::build_with_quality(scene, BuildQuality::default())
+    }
+
+    /// Build with a chosen obvhs preset (parallel build). An empty scene gives an `Accel` that
+    /// never hits.
+    pub fn build_with_quality(scene: &Scene, quality: BuildQuality) -> Result<Accel> {
+        validate_scene(scene)?;
+        #[cfg(target_arch = "x86_64")]
+        let node_test = if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            NodeTest::Avx2
+        } else {
+            NodeTest::Scalar
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let node_test = NodeTest::Scalar;
+        let triangle_count = scene.triangles.len();
+        if triangle_count == 0 {
+            return Ok(Accel { bvh: None, tris: Vec::new(), tri_ids: Vec::new(), node_test, triangle_count });
+        }
+        let obvhs_tris: Vec<obvhs::triangle::Triangle> = scene
+            .triangles
+            .iter()
+            .map(|t| obvhs::triangle::Triangle {
+                v0: scene.positions[t.v[0] as usize].into(),
+                v1: scene.positions[t.v[1] as usize].into(),
+                v2: scene.positions[t.v[2] as usize].into(),
+            })
+            .collect();
+        let mut core_time = std::time::Duration::default();
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&obvhs_tris, quality.params(), &mut core_time);
+        drop(obvhs_tris);
+        // Reorder once: leaf primitive ids index BVH order.
+        let tri_ids = bvh.primitive_indices.clone();
+        let tris = tri_ids.iter().map(|&i| tri_data(scene, i as usize)).collect();
+        Ok(Accel { bvh: Some(bvh), tris, tri_ids, node_test, triangle_count })
+    }
+
+    /// Number of scene triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.triangle_count
+    }
+
+    /// Use the portable node test even where AVX2 is available (benchmarks, tests).
+    pub fn force_scalar_node_test(&mut self) {
+        self.node_test = NodeTest::Scalar;
+    }
+
+    /// Closest hit with `t ∈ [tmin, tmax)`.
+    pub fn intersect(&self, ray: &Ray) -> Option<Hit> {
+        self.dispatch::<false>(ray)
+    }
+
+    /// Whether anything is hit with `t ∈ [tmin, tmax)` (shadow rays).
+    pub fn occluded(&self, ray: &Ray) -> bool {
+        self.dispatch::<true>(ray).is_some()
+    }
+
+    #[inline(always)]
+    fn dispatch<const ANY: bool>(&self, ray: &Ray) -> Option<Hit> {
+        let bvh = self.bvh.as_ref()?;
+        if !(ray.origin.is_finite() && ray.dir.is_finite()) || ray.dir == Vec3::ZERO || !(ray.tmin < ray.tmax) {
+            return None;
+        }
+        let res = match self.node_test {
+            // SAFETY: Avx2 is chosen only when the CPU reports avx2 and fma.
+            #[cfg(target_arch = "x86_64")]
+            NodeTest::Avx2 => unsafe { self.traverse_avx2::<ANY>(bvh, ray) },
+            NodeTest::Scalar => self.traverse::<ANY, false>(bvh, ray),
+        };
+        match res {
+            Ok(h) => h,
+            // Traversal stack overflow (pathologically deep tree): answer exactly anyway.
+            Err(()) => self.brute_force_bvh_order::<ANY>(ray),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn traverse_avx2<const ANY: bool>(&self, bvh: &CwBvh, ray: &Ray) -> std::result::Result<Option<Hit>, ()> {
+        self.traverse::<ANY, true>(bvh, ray)
+    }
+
+    /// CWBVH traversal (Ylitie et al. 2017, Alg. 1) over obvhs's node layout. A "group" is a
+    /// (base index, bit mask) pair: node groups keep internal children in bits 24..32 (ordered
+    /// by the ray octant) and the node's imask in bits 0..8; triangle groups keep one bit per
+    /// triangle in bits 0..24.
+    #[inline(always)]
+    fn traverse<const ANY: bool, const AVX: bool>(&self, bvh: &CwBvh, ray: &Ray) -> std::result::Result<Option<Hit>, ()> {
+        let r = RayPre::new(ray);
+        let nodes = &bvh.nodes[..];
+        let tris = &self.tris[..];
+        let mut tmax = ray.tmax;
+        let mut best: Option<(f32, u32, f32, f32)> = None;
+        let mut stack = [(0u32, 0u32); STACK_SIZE];
+        let mut sp = 0usize;
+        let mut node_group: (u32, u32) = (0, 0x8000_0000);
+        let mut tri_group: (u32, u32) = (0, 0);
+        loop {
+            while tri_group.1 != 0 {
+                let b = 31 - tri_group.1.leading_zeros();
+                tri_group.1 &= !(1u32 << b);
+                let prim = (tri_group.0 + b) as usize;
+                // SAFETY-free indexing: ids come from the BVH, which indexes `tris`.
+                if let Some((t, u, v)) = intersect_tri(&tris[prim], r.o, r.d, r.tmin, tmax) {
+                    tmax = t;
+                    best = Some((t, prim as u32, u, v));
+                    if ANY {
+                        return Ok(best.map(|(t, p, u, v)| Hit { t, triangle: self.tri_ids[p as usize], u, v }));
+                    }
+                }
+            }
+            if node_group.1 & 0xff00_0000 != 0 {
+                let hits_imask = node_group.1;
+                let child_bit = 31 - hits_imask.leading_zeros();
+                node_group.1 &= !(1u32 << child_bit);
+                if node_group.1 & 0xff00_0000 != 0 {
+                    if sp == STACK_SIZE {
+                        return Err(());
+                    }
+                    stack[sp] = node_group;
+                    sp += 1;
+                }
+                let slot = (child_bit - 24) ^ (r.oct_inv4 & 0xff);
+                let rel = (hits_imask & !(0xffff_ffffu32 << slot)).count_ones();
+                let node = &nodes[(node_group.0 + rel) as usize];
+                let mask8 = if AVX {
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        // SAFETY: AVX is true only inside `traverse_avx2`.
+                        unsafe { child_mask_avx2(node, &r, tmax) }
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    {
+                        child_mask_scalar(node, &r, tmax)
+                    }
+                } else {
+                    child_mask_scalar(node, &r, tmax)
+                };
+                let hits = expand_hits(node, mask8, r.oct_inv4);
+                node_group = (node.child_base_idx, (hits & 0xff00_0000) | node.imask as u32);
+                tri_group = (node.primitive_base_idx, hits & 0x00ff_ffff);
+            } else {
+                node_group = (0, 0);
+            }
+            if tri_group.1 == 0 && node_group.1 & 0xff00_0000 == 0 {
+                if sp == 0 {
+                    break;
+                }
+                sp -= 1;
+                node_group = stack[sp];
+            }
+        }
+        Ok(best.map(|(t, p, u, v)| Hit { t, triangle: self.tri_ids[p as usize], u, v }))
+    }
+
+    fn brute_force_bvh_order<const ANY: bool>(&self, ray: &Ray) -> Option<Hit> {
+        let r = RayPre::new(ray);
+        let mut tmax = ray.tmax;
+        let mut best = None;
+        for (i, tri) in self.tris.iter().enumerate() {
+            if let Some((t, u, v)) = intersect_tri(tri, r.o, r.d, r.tmin, tmax) {
+                tmax = t;
+                best = Some(Hit { t, triangle: self.tri_ids[i], u, v });
+                if ANY {
+                    break;
+                }
+            }
+        }
+        best
+    }
+
+    /// obvhs's stock traversal (`CwBvh::ray_traverse` with `RtTriangle`), kept only so the
+    /// benchmark can compare it with ours on the same tree. Returns (t, scene triangle).
+    /// Note its node test clamps t to ≥ 1e-4 (see the module docs).
+    pub fn stock_obvhs(&self) -> StockObvhs {
+        let rt = self
+            .tris
+            .iter()
+            .map(|t| {
+                let v0 = t.v0;
+                obvhs::rt_triangle::RtTriangle::new(v0, v0 + t.e1, v0 + t.e2)
+            })
+            .collect();
+        StockObvhs { rt }
+    }
+
+    /// Closest hit by obvhs's own traversal; see [`Accel::stock_obvhs`].
+    pub fn intersect_stock(&self, stock: &StockObvhs, ray: &Ray) -> Option<(f32, u32)> {
+        let bvh = self.bvh.as_ref()?;
+        let r = obvhs::ray::Ray::new(ray.origin.into(), ray.dir.into(), ray.tmin, ray.tmax);
+        let mut hit = obvhs::ray::RayHit::none();
+        if bvh.ray_traverse(r, &mut hit, |r, id| stock.rt[id].intersect(r)) {
+            Some((hit.t, self.tri_ids[hit.primitive_id as usize]))
+        } else {
+            None
+        }
+    }
+}
+
+/// Triangle data for obvhs's stock traversal (benchmark comparison only).
+pub struct StockObvhs {
+    rt: Vec<obvhs::rt_triangle::RtTriangle>,
+}
+
+/// Reference closest hit by testing every triangle (same triangle test as [`Accel`]); ties
+/// keep the lowest triangle index. Invalid vertex indices are skipped.
+pub fn intersect_brute_force(scene: &Scene, ray: &Ray) -> Option<Hit> {
+    let r = RayPre::new(ray);
+    let mut tmax = ray.tmax;
+    let mut best = None;
+    let n = scene.positions.len();
+    for (i, t) in scene.triangles.iter().enumerate() {
+        if t.v.iter().any(|&v| v as usize >= n) {
+            continue;
+        }
+        if let Some((th, u, v)) = intersect_tri(&tri_data(scene, i), r.o, r.d, r.tmin, tmax) {
+            tmax = th;
+            best = Some(Hit { t: th, triangle: i as u32, u, v });
+        }
+    }
+    best
+}
+
+/// Reference any-hit by testing every triangle.
+pub fn occluded_brute_force(scene: &Scene, ray: &Ray) -> bool {
+    let r = RayPre::new(ray);
+    let n = scene.positions.len();
+    scene.triangles.iter().enumerate().any(|(i, t)| {
+        t.v.iter().all(|&v| (v as usize) < n) && intersect_tri(&tri_data(scene, i), r.o, r.d, r.tmin, ray.tmax).is_some()
+    })
+}
+
+/// Hit point by barycentric interpolation and its absolute error bound per axis
+/// (pbrt-v4 §6.8.5: |error| ≤ γ₇·Σ|bᵢ·pᵢ|).
+pub fn surface_point(p0: Vec3, p1: Vec3, p2: Vec3, u: f32, v: f32) -> (Vec3, Vec3) {
+    let b0 = 1.0 - u - v;
+    let p = b0 * p0 + u * p1 + v * p2;
+    let abs_sum = (b0 * p0).abs() + (u * p1).abs() + (v * p2).abs();
+    (p, gamma(7) * abs_sum)
+}
+
+/// The next representable f32 towards +∞ (pbrt-v4 `NextFloatUp`).
+pub fn next_float_up(x: f32) -> f32 {
+    if x.is_infinite() && x > 0.0 {
+        return x;
+    }
+    let x = if x == -0.0 { 0.0 } else { x };
+    let bits = x.to_bits();
+    let bits = if x >= 0.0 { bits + 1 } else { bits - 1 };
+    f32::from_bits(bits)
+}
+
+/// The next representable f32 towards −∞ (pbrt-v4 `NextFloatDown`).
+pub fn next_float_down(x: f32) -> f32 {
+    if x.is_infinite() && x < 0.0 {
+        return x;
+    }
+    let x = if x == 0.0 { -0.0 } else { x };
+    let bits = x.to_bits();
+    let bits = if x > 0.0 { bits - 1 } else { bits + 1 };
+    f32::from_bits(bits)
+}
+
+/// Origin for a ray leaving surface point `p` (error bound `p_error` per axis) in direction
+/// `w`: push `p` along the geometric normal `n` (either orientation) to the side `w` points
+/// to, by the projection of the error box onto the normal, then round each coordinate away
+/// from `p` so the offset survives rounding (pbrt-v4 §6.8.6, `OffsetRayOrigin`). The offset is
+/// proportional to the coordinates' magnitudes, so it works at every scene scale.
+pub fn offset_ray_origin(p: Vec3, p_error: Vec3, n: Vec3, w: Vec3) -> Vec3 {
+    let d = n.abs().dot(p_error);
+    let mut offset = d * n;
+    if w.dot(n) < 0.0 {
+        offset = -offset;
+    }
+    let mut po = p + offset;
+    for k in 0..3 {
+        if offset[k] > 0.0 {
+            po[k] = next_float_up(po[k]);
+        } else if offset[k] < 0.0 {
+            po[k] = next_float_down(po[k]);
+        }
+    }
+    po
+}
+
+/// A ray from surface point `p` towards the surface point `p_to` (with its own error bound and
+/// normal), stopping just short of it: both ends are offset, `dir = to − from`, `tmax = 1 − 1e-4`
+/// (pbrt-v4 `SpawnRayTo` with `ShadowEpsilon`).
+pub fn spawn_ray_to(p: Vec3, p_error: Vec3, n: Vec3, p_to: Vec3, p_to_error: Vec3, n_to: Vec3) -> Ray {
+    let from = offset_ray_origin(p, p_error, n, p_to - p);
+    let to = offset_ray_origin(p_to, p_to_error, n_to, from - p_to);
+    Ray { origin: from, dir: to - from, tmin: 0.0, tmax: 1.0 - 1e-4 }
+}
+
+/// A procedural unit-frequency icosphere (subdivided icosahedron projected onto the sphere):
+/// test and benchmark geometry. Returns vertex positions and counter-clockwise triangles seen
+/// from outside (geometric normals point outwards). `20·4^subdivisions` triangles.
+pub fn icosphere(subdivisions: u32, radius: f32, center: Vec3) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+    let t = (1.0 + 5.0f32.sqrt()) / 2.0;
+    let mut verts: Vec<Vec3> = [
+        (-1.0, t, 0.0), (1.0, t, 0.0), (-1.0, -t, 0.0), (1.0, -t, 0.0),
+        (0.0, -1.0, t), (0.0, 1.0, t), (0.0, -1.0, -t), (0.0, 1.0, -t),
+        (t, 0.0, -1.0), (t, 0.0, 1.0), (-t, 0.0, -1.0), (-t, 0.0, 1.0),
+    ]
+    .iter()
+    .map(|&(x, y, z)| Vec3::new(x, y, z).normalize())
+    .collect();
+    let mut faces: Vec<[u32; 3]> = vec![
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ];
+    for _ in 0..subdivisions {
+        let mut cache: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::with_capacity(faces.len() * 2);
+        let mut mid = |a: u32, b: u32, verts: &mut Vec<Vec3>| -> u32 {
+            let key = if a < b { (a, b) } else { (b, a) };
+            *cache.entry(key).or_insert_with(|| {
+                verts.push(((verts[a as usize] + verts[b as usize]) * 0.5).normalize());
+                verts.len() as u32 - 1
+            })
+        };
+        let mut next = Vec::with_capacity(faces.len() * 4);
+        for f in &faces {
+            let ab = mid(f[0], f[1], &mut verts);
+            let bc = mid(f[1], f[2], &mut verts);
+            let ca = mid(f[2], f[0], &mut verts);
+            next.push([f[0], ab, ca]);
+            next.push([f[1], bc, ab]);
+            next.push([f[2], ca, bc]);
+            next.push([ab, bc, ca]);
+        }
+        faces = next;
+    }
+    let verts = verts.into_iter().map(|v| center + radius * v).collect();
+    (verts, faces)
+}

@@ -1,0 +1,142 @@
+//! Texture decoding (PNG/JPEG via the `image` crate) and lookup.
+//!
+//! Colour textures (glTF `baseColorTexture`/`emissiveTexture`, OBJ `map_Kd`/`map_Ke`, scene-file
+//! quad textures) are sRGB-encoded; they are decoded to linear Rec.709 on load with the exact
+//! sRGB electro-optical transfer function of IEC 61966-2-1 (linear segment below 0.04045, power
+//! 2.4 above), so lookups and filtering happen in linear light. Alpha is dropped (surfaces are
+//! opaque).
+//!
+//! Lookup follows the glTF conventions: texture coordinate (0, 0) is the top-left corner of the
+//! image (v = 0 is the top row), texel (i, j) covers [i, i+1]/w × [j, j+1]/h, so its centre is at
+//! ((i + ½)/w, (j + ½)/h). Wrap modes act on integer texel indices (as OpenGL/glTF define them):
+//! repeat, mirrored repeat and clamp-to-edge. Filters: nearest (the texel containing the point)
+//! or bilinear between the four nearest texel centres.
+
+use super::{Filter, Texture, Wrap};
+use crate::error::{Error, Result};
+use glam::Vec2;
+use std::path::Path;
+
+/// How the stored values are encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ColorSpace {
+    /// sRGB-encoded colour (decoded to linear on load). The glTF rule for colour textures.
+    #[default]
+    Srgb,
+    /// Values used as stored (data textures).
+    Linear,
+}
+
+/// Sampler state and encoding for a texture being loaded.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct TextureOptions {
+    pub color_space: ColorSpace,
+    pub wrap_s: Wrap,
+    pub wrap_t: Wrap,
+    pub filter: Filter,
+}
+
+/// The exact sRGB EOTF (IEC 61966-2-1): encoded value in [0, 1] → linear.
+pub fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Decode an encoded image (PNG or JPEG bytes). `source` names where the bytes came from
+/// (a file, or "image 3 of scene.glb") for error messages.
+pub fn decode_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOptions) -> Result<Texture> {
+    let img = image::load_from_memory(bytes)
+        .map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
+    let (width, height) = (img.width(), img.height());
+    if width == 0 || height == 0 {
+        return Err(Error::parse(source, format!("texture `{name}` has no texels ({width}x{height})")));
+    }
+    let rgb = img.to_rgb32f();
+    // 8-bit images: decode through a 256-entry table (exactly the EOTF of k/255).
+    let lut: Vec<f32> = (0..256).map(|k| srgb_to_linear(k as f32 / 255.0)).collect();
+    let eight_bit = matches!(img.color().bytes_per_pixel() / img.color().channel_count(), 1);
+    let texels = rgb
+        .pixels()
+        .map(|p| {
+            let mut t = [p.0[0], p.0[1], p.0[2]];
+            if opts.color_space == ColorSpace::Srgb {
+                for c in &mut t {
+                    *c = if eight_bit { lut[(*c * 255.0).round().clamp(0.0, 255.0) as usize] } else { srgb_to_linear(c.clamp(0.0, 1.0)) };
+                }
+            }
+            t
+        })
+        .collect();
+    Ok(Texture { name: name.to_string(), width, height, texels, wrap_s: opts.wrap_s, wrap_t: opts.wrap_t, filter: opts.filter })
+}
+
+/// Read and decode a texture file. `referenced_by` says who wants it (e.g.
+/// "material `Wood` in cards/king.gltf") so that a missing file can be traced to its reference.
+pub fn load_texture_file(path: &Path, referenced_by: &str, opts: TextureOptions) -> Result<Texture> {
+    let bytes = std::fs::read(path).map_err(|e| {
+        Error::io(path, std::io::Error::new(e.kind(), format!("cannot read texture referenced by {referenced_by}: {e}")))
+    })?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    decode_texture(&bytes, &name, path, opts)
+}
+
+/// Apply a wrap mode to an integer texel index for a size of `n` texels.
+pub fn wrap_index(i: i64, n: u32, wrap: Wrap) -> u32 {
+    let n = n.max(1) as i64;
+    let j = match wrap {
+        Wrap::Repeat => i.rem_euclid(n),
+        Wrap::ClampToEdge => i.clamp(0, n - 1),
+        Wrap::MirroredRepeat => {
+            // Period 2n: 0..n-1 forwards, then n-1..0 backwards.
+            let k = i.rem_euclid(2 * n);
+            if k < n {
+                k
+            } else {
+                2 * n - 1 - k
+            }
+        }
+    };
+    j as u32
+}
+
+fn texel(tex: &Texture, i: i64, j: i64) -> [f32; 3] {
+    let x = wrap_index(i, tex.width, tex.wrap_s) as usize;
+    let y = wrap_index(j, tex.height, tex.wrap_t) as usize;
+    tex.texels.get(y * tex.width as usize + x).copied().unwrap_or([0.0; 3])
+}
+
+/// Look a texture up at `uv` (linear RGB), honouring its wrap modes and filter.
+/// Non-finite coordinates are treated as 0 (no panic on bad data).
+pub fn sample(tex: &Texture, uv: Vec2) -> [f32; 3] {
+    if tex.width == 0 || tex.height == 0 || tex.texels.is_empty() {
+        return [0.0; 3];
+    }
+    let u = if uv.x.is_finite() { uv.x as f64 } else { 0.0 };
+    let v = if uv.y.is_finite() { uv.y as f64 } else { 0.0 };
+    let x = u * tex.width as f64;
+    let y = v * tex.height as f64;
+    match tex.filter {
+        Filter::Nearest => texel(tex, x.floor() as i64, y.floor() as i64),
+        Filter::Bilinear => {
+            // Texel centres sit at half-integers.
+            let (xs, ys) = (x - 0.5, y - 0.5);
+            let (x0, y0) = (xs.floor(), ys.floor());
+            let (fx, fy) = ((xs - x0) as f32, (ys - y0) as f32);
+            let (i, j) = (x0 as i64, y0 as i64);
+            let a = texel(tex, i, j);
+            let b = texel(tex, i.saturating_add(1), j);
+            let c = texel(tex, i, j.saturating_add(1));
+            let d = texel(tex, i.saturating_add(1), j.saturating_add(1));
+            let mut out = [0.0f32; 3];
+            for k in 0..3 {
+                let top = a[k] + (b[k] - a[k]) * fx;
+                let bottom = c[k] + (d[k] - c[k]) * fx;
+                out[k] = top + (bottom - top) * fy;
+            }
+            out
+        }
+    }
+}
