@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Every test of tiltlens, on a fresh machine: the Rust suite, then the Mitsuba 3 cross-check
+# (its Python venv is created and cached under target/ by reference/setup_venv.sh).
+# This is the README's test command; .ci/run calls exactly this.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+echo "== Rust tests (cargo test) =="
+cargo test --no-fail-fast 2>&1 | tee target/rust-tests.log
+cargo build --release --quiet
+
+echo "== Mitsuba 3 reference: environment =="
+PY="$(bash reference/setup_venv.sh | tail -n 1)"
+export TILTLENS_BIN="$PWD/target/release/tiltlens"
+
+echo "== Mitsuba 3 reference: pupil-sensor self-test =="
+"$PY" reference/test_pupil_sensor.py
+"$PY" reference/test_crosscheck.py
+
+echo "== Mitsuba 3 cross-check scenes =="
+# (the cross-check scenes are listed in reference/crosscheck_scenes.txt)
+if [ -f reference/crosscheck_scenes.txt ]; then
+    while read -r scene args; do
+        case "$scene" in ""|\#*) continue;; esac
+        "$PY" reference/crosscheck.py "$scene" --tiltlens "$TILTLENS_BIN" $args
+    done < reference/crosscheck_scenes.txt
+fi
+echo "== all tests passed =="
