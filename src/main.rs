@@ -24,12 +24,59 @@ enum Command {
     Lens { prescription: PathBuf },
     /// Render a scene file (.toml) or a model (.gltf/.glb/.obj) with its own camera.
     Render(RenderArgs),
+    /// Render a tilt sweep (the scene's [sweep] table) into a dataset directory; resumable.
+    Sweep(SweepArgs),
+    /// Register and fuse a sweep dataset into omnifocus images.
+    Fuse(FuseArgs),
     /// Write the loaded scene as a Mitsuba 3 scene (for reference/crosscheck.py).
     ExportMitsuba {
         scene: PathBuf,
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(clap::Args)]
+struct SweepArgs {
+    scene: PathBuf,
+    /// Dataset directory (default: out/<scene name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Render only frames A..B (A included, B excluded), e.g. for a batch-scheduler array job.
+    #[arg(long)]
+    frames: Option<String>,
+    /// Sensor scale factor (replaces camera.sensor.scale; 1 = full resolution).
+    #[arg(long)]
+    scale: Option<f64>,
+    #[arg(long)]
+    spp: Option<u32>,
+    #[arg(long)]
+    threads: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Fuse the dataset when every frame is present.
+    #[arg(long)]
+    fuse: bool,
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct FuseArgs {
+    /// A dataset directory written by `tiltlens sweep`.
+    dataset: PathBuf,
+    /// Output directory (default: DATASET/fused).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Focus measure: log[:SIGMA_PX], lapvar[:WINDOW_PX] or tenengrad[:WINDOW_PX].
+    #[arg(long)]
+    measure: Option<String>,
+    /// Fusion methods (repeatable): argmax, pyramid[:LEVELS].
+    #[arg(long)]
+    method: Vec<String>,
+    /// Resampler for registration: lanczos3, bicubic or bilinear.
+    #[arg(long)]
+    resampler: Option<String>,
 }
 
 #[derive(clap::Args)]
@@ -95,6 +142,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Lens { prescription } => print_json(&c::lens_analysis(&prescription)?),
         Command::Render(args) => render(args),
+        Command::Sweep(args) => sweep(args),
+        Command::Fuse(args) => {
+            let report = fuse(&args.dataset, args.output.as_deref(), args.measure.as_deref(), &args.method, args.resampler.as_deref())?;
+            print_json(&report)
+        }
         Command::ExportMitsuba { scene, out } => {
             let ls = tiltlens::scene::description::load_scene_file(&scene)?;
             tiltlens::mitsuba_export::export_scene(&ls.scene, &ls.camera, ls.render.max_depth, ls.render.spp, &out)?;
@@ -159,10 +211,56 @@ fn render(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+fn sweep(a: SweepArgs) -> Result<()> {
+    use tiltlens::sweep as sw;
+    let frames = a.frames.as_deref().map(sw::parse_frames).transpose()?;
+    let out = a.out.unwrap_or_else(|| PathBuf::from("out").join(a.scene.file_stem().unwrap_or_default()));
+    let opts = sw::SweepOptions { frames, scale: a.scale, spp: a.spp, threads: a.threads, seed: a.seed, quiet: a.quiet };
+    let report = sw::run_sweep(&a.scene, &out, &opts)?;
+    let mut summary = serde_json::json!({ "sweep": report });
+    if a.fuse {
+        if report.complete {
+            summary["fuse"] = serde_json::to_value(fuse(&out, None, None, &[], None)?)?;
+        } else {
+            eprintln!("tiltlens: not fusing: the dataset is incomplete (render the remaining frames first)");
+        }
+    }
+    print_json(&summary)
+}
+
+fn fuse(dataset: &Path, out: Option<&Path>, measure: Option<&str>, methods: &[String], resampler: Option<&str>) -> Result<serde_json::Value> {
+    use tiltlens::sweep::fuse as f;
+    let mut opts = f::FuseOptions::default();
+    if let Some(m) = measure {
+        opts.measure = f::parse_measure(m)?;
+    }
+    if !methods.is_empty() {
+        opts.methods = methods.iter().map(|m| f::parse_method(m)).collect::<tiltlens::Result<_>>()?;
+    }
+    if let Some(r) = resampler {
+        opts.resampler = f::parse_resampler(r)?;
+    }
+    Ok(serde_json::to_value(f::fuse_dataset(dataset, out, &opts)?)?)
+}
+
+/// The error and its causes, each cause once: library errors such as `Error::Io` already print
+/// their source in their own message, so a cause whose text is already there is not repeated.
+fn error_report(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !msg.contains(&c) {
+            msg.push_str(": ");
+            msg.push_str(&c);
+        }
+    }
+    msg
+}
+
 fn main() {
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
-        eprintln!("tiltlens: error: {e:#}");
+        eprintln!("tiltlens: error: {}", error_report(&e));
         std::process::exit(1);
     }
 }

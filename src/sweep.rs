@@ -1,0 +1,976 @@
+//! Tilt sweeps: render the stack of frames a camera takes while its lens (or sensor) swivels,
+//! with the analytic registration of every frame onto a reference frame, exact ground truth, and
+//! omnifocus fusion of the result (paper §4; [`fuse_dataset`]).
+//!
+//! A scene file's `[sweep]` table says what varies ([`SweepSpec`]):
+//! ```toml
+//! [sweep]
+//! kind = "lens_tilt"            # | "sensor_tilt" | "sensor_distance" (fronto-parallel focal stack)
+//! axis = "x"                    # tilts: "x" (axis turns +z → +y, the tilt_x convention) | "y"
+//! # tilt_direction = [dx, dy]   # or any in-plane direction the axis turns towards
+//! angles_deg = { from = -8.0, to = 8.0, count = 13 }   # or a list: [-8, 0, 8]
+//! # offsets_mm = [-0.1, 0, 0.1] # sensor_distance: ẑ_o offsets (list or range), +z = away from lens
+//! pivot = "entrance_pupil"      # default: the camera's pivot; or "exit_pupil" | "reference" |
+//!                               # { offset_mm = 5.0 } (from the entrance pupil along the axis)
+//! reference_deg = 0.0           # the pose frames are registered onto (reference_mm for offsets)
+//! registration_plane_mm = 1000  # only when the warp is depth-dependent (pivot off the entrance
+//!                               # pupil): the plane it is exact for, mm in front of the lens
+//!                               # reference point; default: the plane the untilted camera focuses
+//! pinhole_reference = true      # also render an all-in-focus pinhole image of the reference view
+//! ground_truth = true           # per-frame chief-ray depth and circle of confusion
+//! ```
+//! Frame k's lens rotation is `R_sweep(angle_k) · R_base` (the base pose is the scene's
+//! `camera.lens` tilt), where `R_sweep` turns +z towards `tilt_direction` about the axis
+//! `ẑ × d` through the pivot. A sensor-tilt sweep does the same to the sensor about its pivot.
+//! Moving the pivot re-expresses the camera ([`repivot`]): the lens's pupil positions and the
+//! sensor distance change so that the untilted world geometry does not move (a tilted base lens
+//! is then turned about the new pivot).
+//!
+//! # Dataset layout
+//! ```text
+//! DIR/manifest.json                 everything below, described (crate::dataset::Manifest)
+//! DIR/frames/frame_000.exr          linear RGB + Z (mean first-hit depth, mm; +inf on a miss)
+//!                                   + variance.R/G/B (variance of each pixel's mean)
+//! DIR/frames/frame_000.png          sRGB preview;  frame_000.json: the frame's render sidecar
+//! DIR/ground_truth/frame_000.exr    Z: depth (mm) along the pixel centre's chief ray (through the
+//!                                   entrance-pupil centre) to the first surface; coc_px: the
+//!                                   geometric blur of that point on this frame's sensor — major-
+//!                                   axis diameter, in pixels, of the ellipse where the cone from
+//!                                   the exit-pupil rim through the conjugate point meets the
+//!                                   sensor. Both −1 where the chief ray hits nothing.
+//! DIR/ground_truth/reference.exr    the same for the reference pose
+//! DIR/reference_pinhole.exr/.png    all-in-focus pinhole image of the reference view
+//! DIR/contact_sheet.png             all frames, downscaled, row-major in frame order, labelled
+//! DIR/fused/…                       written by `tiltlens fuse` (see fuse_dataset)
+//! ```
+//! Frame k of `manifest["frames"]` maps onto the reference with
+//! `homography.to_reference_px` (3 x 3, row-major, frame pixel → reference pixel, pixel centres
+//! at half-integers) or `to_reference_mm` (on {I}); `exact` says whether it holds at every depth.
+//! Images are upright: column grows with −x_I, row with +y_I (`pixel_mapping`).
+//!
+//! Loading it in Python (`pip install OpenEXR numpy`; channel names as above):
+//! ```python
+//! import json, numpy as np, OpenEXR, Imath
+//! d = "target/cards"; m = json.load(open(f"{d}/manifest.json"))
+//! def exr(path, names):
+//!     f = OpenEXR.InputFile(f"{d}/{path}"); w = f.header()["dataWindow"]
+//!     W, H = w.max.x - w.min.x + 1, w.max.y - w.min.y + 1
+//!     pt = Imath.PixelType(Imath.PixelType.FLOAT)
+//!     return np.stack([np.frombuffer(f.channel(n, pt), np.float32).reshape(H, W) for n in names], -1)
+//! rgb = [exr(fr["files"]["exr"], "RGB") for fr in m["frames"]]           # linear
+//! gt = [exr(fr["files"]["ground_truth"], ["Z", "coc_px"]) for fr in m["frames"]]
+//! H = [np.array(fr["homography"]["to_reference_px"]) for fr in m["frames"]]
+//! # OpenCV puts pixel centres at integers: cv2.warpPerspective(img, T @ H @ np.linalg.inv(T),
+//! #   (W, H), flags=cv2.INTER_LANCZOS4) with T = [[1,0,-.5],[0,1,-.5],[0,0,1]].
+//! ```
+//!
+//! # Resuming and batch schedulers
+//! Each frame writes its ground truth, PNG and JSON sidecar first and its EXR last, each through a
+//! temporary file and an atomic rename: a frame whose EXR exists (and reads back, with its sidecar)
+//! is complete and is skipped on re-run, so an interrupted sweep resumes where it stopped.
+//! `--frames A..B` renders frames A ≤ k < B only, so a stack can be spread over machines:
+//! ```sh
+//! # Slurm job array, one frame per task (the pinhole reference goes with the task that owns frame 0):
+//! #SBATCH --array=0-12
+//! tiltlens sweep scenes/cards/cards.toml --out /scratch/cards --frames $SLURM_ARRAY_TASK_ID..$((SLURM_ARRAY_TASK_ID+1)) --quiet
+//! # GNU parallel, 4 jobs:
+//! seq 0 12 | parallel -j4 tiltlens sweep scenes/cards/cards.toml --out /scratch/cards --frames {}..'$(({}+1))' --quiet
+//! # afterwards (renders nothing, rewrites the manifest and the contact sheet):
+//! tiltlens sweep scenes/cards/cards.toml --out /scratch/cards
+//! ```
+//! Stale temporary files of the frames a run owns are removed when it starts; disjoint
+//! `--frames` ranges never touch each other's files.
+
+pub mod fuse;
+pub mod ground_truth;
+
+pub use fuse::{fuse_dataset, parse_measure, parse_method, parse_resampler, FuseOptions, FuseReport};
+pub use ground_truth::{ground_truth, GroundTruth};
+
+use crate::accel::Accel;
+use crate::dataset::{self, FrameEntry, FrameFiles, HomographyEntry, ImageFiles, Manifest, PixelMapping, Pose, SensorPoseEntry};
+use crate::error::{Error, Result};
+use crate::optics::homography::{inter_image_homography, Homography};
+use crate::optics::imaging::pupil_centres;
+use crate::optics::{LensPose, PlanePose, PupilLens, Rotation, SensorPose};
+use crate::output::{read_exr_layers, write_exr, write_json, write_png_srgb, Layer};
+use crate::pipeline::{render_scene, render_summary};
+use crate::raster::Image;
+use crate::scene::description::{build_camera, load_scene_file, CameraDesc, PoseDesc, RenderSettings};
+use crate::sensor_grid::SensorGrid;
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+// ---------------------------------------------------------------------------------------------
+// The [sweep] table.
+
+/// What a sweep varies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SweepKind {
+    LensTilt,
+    SensorTilt,
+    SensorDistance,
+}
+
+impl SweepKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            SweepKind::LensTilt => "lens_tilt",
+            SweepKind::SensorTilt => "sensor_tilt",
+            SweepKind::SensorDistance => "sensor_distance",
+        }
+    }
+    pub fn is_tilt(self) -> bool {
+        self != SweepKind::SensorDistance
+    }
+    fn unit(self) -> &'static str {
+        if self.is_tilt() { "deg" } else { "mm" }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum AxisName {
+    X,
+    Y,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepToml {
+    kind: SweepKind,
+    axis: Option<AxisName>,
+    tilt_direction: Option<[f64; 2]>,
+    angles_deg: Option<toml::Value>,
+    offsets_mm: Option<toml::Value>,
+    pivot: Option<toml::Value>,
+    reference_deg: Option<f64>,
+    reference_mm: Option<f64>,
+    registration_plane_mm: Option<f64>,
+    pinhole_reference: Option<bool>,
+    ground_truth: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RangeToml {
+    from: f64,
+    to: f64,
+    count: usize,
+}
+
+/// The resolved `[sweep]` table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SweepSpec {
+    pub kind: SweepKind,
+    /// Tilts: the unit in-plane direction (dx, dy) the axis (or normal) turns towards.
+    pub tilt_direction: [f64; 2],
+    /// One value per frame: degrees for tilts, mm of ẑ_o offset for `sensor_distance`.
+    pub values: Vec<f64>,
+    /// The lens pivot along the untilted axis from the lens reference point (mm).
+    pub pivot_from_reference_mm: f64,
+    /// The swept value of the reference pose.
+    pub reference_value: f64,
+    /// Registration plane (mm in front of the reference point), when given.
+    pub registration_plane_mm: Option<f64>,
+    pub pinhole_reference: bool,
+    pub ground_truth: bool,
+}
+
+fn bad(scene: &Path, key: &str, value: impl std::fmt::Display, reason: &str) -> Error {
+    Error::invalid(format!("sweep.{key}"), value, format!("{reason}; in {}", scene.display()))
+}
+
+fn finite(scene: &Path, key: &str, v: f64) -> Result<f64> {
+    if v.is_finite() { Ok(v) } else { Err(bad(scene, key, v, "must be a finite number")) }
+}
+
+/// A list `[a, b, …]` or a range `{ from, to, count }` (count values, both ends included).
+fn parse_values(scene: &Path, key: &str, v: &toml::Value) -> Result<Vec<f64>> {
+    let out = match v {
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .map(|(i, x)| match x {
+                toml::Value::Float(f) => finite(scene, &format!("{key}[{i}]"), *f),
+                toml::Value::Integer(n) => Ok(*n as f64),
+                other => Err(bad(scene, &format!("{key}[{i}]"), other, "must be a number")),
+            })
+            .collect::<Result<Vec<_>>>()?,
+        toml::Value::Table(_) => {
+            let r: RangeToml = v.clone().try_into().map_err(|e| Error::parse(scene, format!("sweep.{key}: {e}")))?;
+            let from = finite(scene, &format!("{key}.from"), r.from)?;
+            let to = finite(scene, &format!("{key}.to"), r.to)?;
+            match r.count {
+                0 => return Err(bad(scene, &format!("{key}.count"), 0, "must be ≥ 1")),
+                1 if from != to => return Err(bad(scene, &format!("{key}.count"), 1, "a single value needs from = to")),
+                1 => vec![from],
+                n => (0..n).map(|k| from + (to - from) * k as f64 / (n - 1) as f64).collect(),
+            }
+        }
+        other => return Err(bad(scene, key, other, "expected a list of numbers or { from = .., to = .., count = .. }")),
+    };
+    if out.is_empty() {
+        return Err(bad(scene, key, "[]", "needs at least one value"));
+    }
+    Ok(out)
+}
+
+/// `sweep.pivot`: position along the untilted axis from the lens reference point.
+fn parse_pivot(scene: &Path, v: Option<&toml::Value>, cam: &CameraDesc) -> Result<f64> {
+    const EXPECTED: &str = "expected \"entrance_pupil\", \"exit_pupil\", \"reference\" or { offset_mm = <mm from the entrance pupil> }";
+    let entrance = cam.pivot_from_reference_mm + cam.lens.entrance_pupil_mm;
+    let exit = cam.pivot_from_reference_mm + cam.lens.exit_pupil_mm;
+    let Some(v) = v else { return Ok(cam.pivot_from_reference_mm) };
+    match v {
+        toml::Value::String(s) => match s.as_str() {
+            "entrance_pupil" => Ok(entrance),
+            "exit_pupil" => Ok(exit),
+            "reference" => Ok(0.0),
+            _ => Err(bad(scene, "pivot", format!("{s:?}"), EXPECTED)),
+        },
+        toml::Value::Table(t) => {
+            if let Some(k) = t.keys().find(|k| *k != "offset_mm") {
+                return Err(bad(scene, &format!("pivot.{k}"), "(given)", &format!("unknown key; {EXPECTED}")));
+            }
+            let off = match t.get("offset_mm") {
+                Some(toml::Value::Float(x)) => *x,
+                Some(toml::Value::Integer(i)) => *i as f64,
+                Some(other) => return Err(bad(scene, "pivot.offset_mm", other, "must be a number (mm)")),
+                None => return Err(Error::missing("sweep.pivot.offset_mm", scene.display().to_string())),
+            };
+            Ok(entrance + finite(scene, "pivot.offset_mm", off)?)
+        }
+        other => Err(bad(scene, "pivot", other, EXPECTED)),
+    }
+}
+
+/// Parse the raw `[sweep]` table of `scene` (for error messages) against its camera.
+pub fn parse_sweep(value: &toml::Value, scene: &Path, cam: &CameraDesc) -> Result<SweepSpec> {
+    let t: SweepToml = value.clone().try_into().map_err(|e| Error::parse(scene, format!("[sweep] table: {e}")))?;
+    let tilt = t.kind.is_tilt();
+    let forbid = |present: bool, key: &str, why: &str| -> Result<()> {
+        if present { Err(bad(scene, key, "(given)", why)) } else { Ok(()) }
+    };
+    let tilt_direction = if tilt {
+        forbid(t.offsets_mm.is_some(), "offsets_mm", "goes with kind = \"sensor_distance\"; tilt sweeps take angles_deg")?;
+        forbid(t.reference_mm.is_some(), "reference_mm", "goes with kind = \"sensor_distance\"; tilt sweeps take reference_deg")?;
+        match (t.axis, t.tilt_direction) {
+            (Some(_), Some(_)) => return Err(bad(scene, "tilt_direction", "(given)", "give either axis or tilt_direction, not both")),
+            (Some(AxisName::X), None) | (None, None) => [0.0, 1.0],
+            (Some(AxisName::Y), None) => [1.0, 0.0],
+            (None, Some(d)) => {
+                let (x, y) = (finite(scene, "tilt_direction[0]", d[0])?, finite(scene, "tilt_direction[1]", d[1])?);
+                let n = x.hypot(y);
+                if !(n > 0.0) {
+                    return Err(bad(scene, "tilt_direction", format!("{d:?}"), "must be a non-zero direction"));
+                }
+                [x / n, y / n]
+            }
+        }
+    } else {
+        forbid(t.axis.is_some(), "axis", "goes with tilt sweeps")?;
+        forbid(t.tilt_direction.is_some(), "tilt_direction", "goes with tilt sweeps")?;
+        forbid(t.angles_deg.is_some(), "angles_deg", "goes with tilt sweeps; sensor_distance takes offsets_mm")?;
+        forbid(t.reference_deg.is_some(), "reference_deg", "goes with tilt sweeps; sensor_distance takes reference_mm")?;
+        [0.0, 1.0]
+    };
+    let (key, raw) = if tilt { ("angles_deg", t.angles_deg.as_ref()) } else { ("offsets_mm", t.offsets_mm.as_ref()) };
+    let raw = raw.ok_or_else(|| Error::missing(format!("sweep.{key}"), scene.display().to_string()))?;
+    let values = parse_values(scene, key, raw)?;
+    if tilt {
+        if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| v.abs() >= 89.0) {
+            return Err(bad(scene, &format!("angles_deg[{i}]"), v, "tilts must lie within ±89 degrees"));
+        }
+    }
+    let reference_value = if tilt {
+        finite(scene, "reference_deg", t.reference_deg.unwrap_or(0.0))?
+    } else {
+        finite(scene, "reference_mm", t.reference_mm.unwrap_or(0.0))?
+    };
+    let registration_plane_mm = match t.registration_plane_mm {
+        Some(d) => {
+            let d = finite(scene, "registration_plane_mm", d)?;
+            if !(d > 0.0) {
+                return Err(bad(scene, "registration_plane_mm", d, "must be > 0 (mm in front of the lens reference point)"));
+            }
+            Some(d)
+        }
+        None => None,
+    };
+    Ok(SweepSpec {
+        kind: t.kind,
+        tilt_direction,
+        values,
+        pivot_from_reference_mm: parse_pivot(scene, t.pivot.as_ref(), cam)?,
+        reference_value,
+        registration_plane_mm,
+        pinhole_reference: t.pinhole_reference.unwrap_or(false),
+        ground_truth: t.ground_truth.unwrap_or(false),
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Poses.
+
+/// The rotation that turns +z by `angle_deg` towards the in-plane direction `dir` (unit), about
+/// the axis ẑ × dir. For dir = (0, 1) it is `Rx(−angle)` (tilt_x), for (1, 0) `Ry(angle)`.
+pub fn sweep_rotation(dir: [f64; 2], angle_deg: f64) -> DMat3 {
+    let axis = DVec3::new(-dir[1], dir[0], 0.0).normalize();
+    DMat3::from_axis_angle(axis, angle_deg.to_radians())
+}
+
+/// The same camera with its pivot (the origin of {C}) at `pivot_from_reference_mm` along the
+/// untilted axis: pupil positions and the sensor distance are re-expressed so that the untilted
+/// world geometry is unchanged.
+pub fn repivot(desc: &CameraDesc, pivot_from_reference_mm: f64) -> CameraDesc {
+    let delta = pivot_from_reference_mm - desc.pivot_from_reference_mm;
+    CameraDesc {
+        lens: desc.lens.with_pivot_at(delta),
+        pivot_from_reference_mm,
+        sensor_distance_mm: desc.sensor_distance_mm - delta,
+        ..desc.clone()
+    }
+}
+
+fn pose_from_matrix(key: &str, m: DMat3) -> Result<PoseDesc> {
+    PoseDesc::from_rows(key, dataset::rows_from_mat3(&m))
+}
+
+/// The camera of one swept value (`base` already re-pivoted).
+pub fn frame_camera(base: &CameraDesc, spec: &SweepSpec, value: f64) -> Result<CameraDesc> {
+    let mut d = base.clone();
+    match spec.kind {
+        SweepKind::LensTilt => {
+            let r = sweep_rotation(spec.tilt_direction, value) * base.lens_pose.rotation("camera.lens.rotation")?.0;
+            d.lens_pose = pose_from_matrix("sweep.angles_deg (lens pose)", r)?;
+        }
+        SweepKind::SensorTilt => {
+            let r = sweep_rotation(spec.tilt_direction, value) * base.sensor_pose.rotation("camera.sensor.rotation")?.0;
+            d.sensor_pose = pose_from_matrix("sweep.angles_deg (sensor pose)", r)?;
+        }
+        SweepKind::SensorDistance => {
+            d.sensor_distance_mm = base.sensor_distance_mm + value;
+            if (d.sensor_distance_mm - d.lens.exit_pupil_mm).abs() == 0.0 {
+                return Err(Error::invalid("sweep.offsets_mm", value, "puts the sensor pivot on the exit pupil"));
+            }
+        }
+    }
+    Ok(d)
+}
+
+fn lens_pose(d: &CameraDesc) -> Result<LensPose> {
+    Ok(LensPose { rotation: d.lens_pose.rotation("camera.lens.rotation")? })
+}
+
+fn sensor_pose(d: &CameraDesc) -> Result<SensorPose> {
+    SensorPose::new(d.sensor_distance_mm, d.sensor_pose.rotation("camera.sensor.rotation")?)
+}
+
+/// The homography between two sensor poses with the lens fixed: both images are central
+/// projections of the image-side chief rays through the exit-pupil centre Ê, so a point x of
+/// the `from` sensor maps to where the line Ê–x meets the `to` sensor, for every depth.
+/// With p = (x_I, y_I, 1), M = [r_x | r_y | t_from − Ê] (so x − Ê = M p), c = n·(t_to − Ê) and
+/// N = (Ê − t_to) nᵀ + c I: H = [r'_xᵀ N M ; r'_yᵀ N M ; nᵀ M] (n, r' of the `to` sensor).
+pub fn sensor_change_homography(lens: &PupilLens, pose: &LensPose, from: &SensorPose, to: &SensorPose) -> Result<Homography> {
+    let (_, eh) = pupil_centres(lens, pose);
+    let rf = from.rotation.0;
+    let m = DMat3::from_cols(rf.x_axis, rf.y_axis, from.pivot() - eh);
+    let n = to.normal();
+    let c = n.dot(to.pivot() - eh);
+    // N = (Ê − t) nᵀ + c I, column-major: column j = (Ê − t) n_j + c e_j.
+    let et = eh - to.pivot();
+    let nm = DMat3::from_cols(et * n.x, et * n.y, et * n.z) + DMat3::from_diagonal(DVec3::splat(c));
+    let nmm = nm * m;
+    let rt = to.rotation.0;
+    let row_x = nmm.transpose() * rt.x_axis;
+    let row_y = nmm.transpose() * rt.y_axis;
+    let row_w = m.transpose() * n;
+    let h = DMat3::from_cols_array_2d(&[row_x.to_array(), row_y.to_array(), row_w.to_array()]).transpose();
+    let s = h.z_axis.z;
+    if !(s.abs() > 1e-300 && h.is_finite()) || h.determinant().abs() < 1e-300 {
+        return Err(Error::Singular("sensor-change homography is degenerate (a sensor plane passes through the exit pupil)".into()));
+    }
+    Ok(Homography { h_mm: h * (1.0 / s), depth_independent: true })
+}
+
+/// The plane a depth-dependent registration is exact for, in {C}: `registration_plane_mm` in
+/// front of the lens reference point, or else the plane the untilted camera (lens and sensor
+/// untilted, base sensor distance) focuses.
+pub fn registration_plane(base: &CameraDesc, spec: &SweepSpec) -> Result<PlanePose> {
+    let z = match spec.registration_plane_mm {
+        Some(d) => -d - base.pivot_from_reference_mm,
+        None => {
+            let uh = base.sensor_distance_mm - base.lens.exit_pupil_mm;
+            let u = base.lens.object_distance_from_entrance_pupil(uh).filter(|u| *u < 0.0).ok_or_else(|| {
+                Error::invalid("sweep.registration_plane_mm", "(default)", "the untilted camera focuses no real object plane (sensor at or inside the rear focal plane): give registration_plane_mm")
+            })?;
+            base.lens.entrance_pupil_mm + u
+        }
+    };
+    PlanePose::new(z, Rotation::IDENTITY)
+}
+
+/// The homography from `frame`'s image to `reference`'s image (mm on {I}).
+pub fn frame_homography(frame: &CameraDesc, reference: &CameraDesc, plane: &PlanePose) -> Result<Homography> {
+    let (lf, lr) = (lens_pose(frame)?, lens_pose(reference)?);
+    let (sf, sr) = (sensor_pose(frame)?, sensor_pose(reference)?);
+    let same_lens = (lf.rotation.0 - lr.rotation.0).to_cols_array().iter().all(|v| v.abs() < 1e-15);
+    let same_sensor = (sf.rotation.0 - sr.rotation.0).to_cols_array().iter().all(|v| v.abs() < 1e-15) && sf.distance_mm == sr.distance_mm;
+    if same_lens && same_sensor {
+        return Ok(Homography { h_mm: DMat3::IDENTITY, depth_independent: true });
+    }
+    if same_lens {
+        return sensor_change_homography(&frame.lens, &lf, &sf, &sr);
+    }
+    if !same_sensor {
+        return Err(Error::unsupported(Path::new("sweep"), "frames that change lens and sensor pose at once"));
+    }
+    let (ef, _) = pupil_centres(&frame.lens, &lf);
+    let (er, _) = pupil_centres(&frame.lens, &lr);
+    let exact = (ef - er).length() <= 1e-12 * (1.0 + frame.lens.entrance_pupil_mm.abs());
+    inter_image_homography(&frame.lens, &sf, &lf, &lr, if exact { None } else { Some(plane) })
+}
+
+fn pose_entry(p: &PoseDesc) -> Pose {
+    Pose { tilt_x_deg: p.tilt_x_deg, tilt_y_deg: p.tilt_y_deg, rotation: p.rotation }
+}
+
+fn sensor_entry(d: &CameraDesc) -> SensorPoseEntry {
+    SensorPoseEntry {
+        distance_mm: d.sensor_distance_mm,
+        tilt_x_deg: d.sensor_pose.tilt_x_deg,
+        tilt_y_deg: d.sensor_pose.tilt_y_deg,
+        rotation: d.sensor_pose.rotation,
+    }
+}
+
+/// The pixel ↔ {I} mapping of a grid, for the manifest.
+pub fn pixel_mapping(grid: &SensorGrid) -> PixelMapping {
+    let p = dataset::mat3_from_rows(&grid.pixel_from_sensor_matrix());
+    PixelMapping {
+        pixel_pitch_mm: grid.pixel_pitch_mm,
+        width_px: grid.width_px,
+        height_px: grid.height_px,
+        pixel_from_sensor: grid.pixel_from_sensor_matrix(),
+        sensor_from_pixel: dataset::rows_from_mat3(&p.inverse()),
+        columns: "column grows with -x_I (upright image: +x of the scene appears to the right)".into(),
+        rows: "row grows with +y_I, row 0 at the top (+y of the scene appears up)".into(),
+        pixel_centres: "pixel (col, row) covers [col, col+1) x [row, row+1); centres at half-integers; the sensor pivot is at (width/2, height/2)".into(),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Running a sweep.
+
+/// Options of [`run_sweep`] (command-line overrides of the scene file).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SweepOptions {
+    /// Render only frames A ≤ k < B.
+    pub frames: Option<(usize, usize)>,
+    /// Replaces `camera.sensor.scale`.
+    pub scale: Option<f64>,
+    pub spp: Option<u32>,
+    pub threads: Option<usize>,
+    pub seed: Option<u64>,
+    /// No progress output on stderr.
+    pub quiet: bool,
+}
+
+/// What [`run_sweep`] did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SweepReport {
+    pub out_dir: PathBuf,
+    pub manifest: PathBuf,
+    pub frames_total: usize,
+    /// Frames this run was asked for (all, or the `--frames` range).
+    pub frames_requested: Vec<usize>,
+    /// Frames rendered by this run (the others in the request were already complete).
+    pub frames_rendered: Vec<usize>,
+    pub frames_skipped: Vec<usize>,
+    /// Render time (s) of each frame rendered by this run, in order.
+    pub frame_render_s: Vec<f64>,
+    /// Ground-truth files written by this run (frame indices).
+    pub ground_truth_written: Vec<usize>,
+    pub pinhole_rendered: bool,
+    /// Every frame of the sweep is complete (after this run).
+    pub complete: bool,
+    pub contact_sheet: Option<PathBuf>,
+    pub elapsed_s: f64,
+}
+
+/// Parse `A..B` (A ≤ k < B), or a single index `A` (= `A..A+1`).
+pub fn parse_frames(s: &str) -> Result<(usize, usize)> {
+    let parse = |t: &str| -> Result<usize> {
+        t.trim().parse::<usize>().map_err(|_| Error::invalid("--frames", s, "expected A..B (frames A ≤ k < B) or a single frame index"))
+    };
+    let (a, b) = match s.split_once("..") {
+        Some((a, b)) => (parse(a)?, parse(b)?),
+        None => {
+            let a = parse(s)?;
+            (a, a + 1)
+        }
+    };
+    if a >= b {
+        return Err(Error::invalid("--frames", s, "the range A..B must have A < B"));
+    }
+    Ok((a, b))
+}
+
+fn frame_stem(index: usize, count: usize) -> String {
+    let digits = (count.saturating_sub(1)).to_string().len().max(3);
+    format!("frame_{index:0digits$}")
+}
+
+/// Relative file names of frame `index` of `count`.
+pub fn frame_files(index: usize, count: usize, with_ground_truth: bool) -> FrameFiles {
+    let s = frame_stem(index, count);
+    FrameFiles {
+        exr: format!("frames/{s}.exr"),
+        png: format!("frames/{s}.png"),
+        json: format!("frames/{s}.json"),
+        ground_truth: with_ground_truth.then(|| format!("ground_truth/{s}.exr")),
+    }
+}
+
+/// A render sidecar that reads back (what the manifest takes from it).
+#[derive(Clone, Debug, Default)]
+struct SidecarInfo {
+    spp: Option<u32>,
+    estimated_relative_error: Option<f64>,
+    render_time_s: Option<f64>,
+}
+
+fn read_sidecar(path: &Path) -> Option<SidecarInfo> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let r = v.get("render")?;
+    Some(SidecarInfo {
+        spp: r.get("spp").and_then(|x| x.as_u64()).map(|x| x as u32),
+        estimated_relative_error: r.get("estimated_relative_error").and_then(|x| x.as_f64()),
+        render_time_s: r.get("elapsed_s").and_then(|x| x.as_f64()),
+    })
+}
+
+/// An EXR that exists, reads back and has the expected size.
+fn exr_complete(path: &Path, w: u32, h: u32) -> bool {
+    path.is_file() && read_exr_layers(path).map(|l| l.rgb.width == w && l.rgb.height == h).unwrap_or(false)
+}
+
+fn gt_complete(path: &Path, w: u32, h: u32) -> bool {
+    path.is_file()
+        && dataset::read_exr_channels(path)
+            .map(|c| c.width == w && c.height == h && c.get(dataset::GT_COC_CHANNEL).is_some() && c.get(dataset::GT_DEPTH_CHANNEL).is_some())
+            .unwrap_or(false)
+}
+
+/// Remove `NAME.tmp-*` leftovers (from a killed run) of the given files.
+fn remove_stale_temps(dir: &Path, names: &[String]) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    for e in rd.flatten() {
+        let fname = e.file_name().to_string_lossy().to_string();
+        if names.iter().any(|n| fname.starts_with(&format!("{n}.tmp-"))) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// Re-read the scene's nominal sensor size to apply a new `camera.sensor.scale`.
+fn rescale(desc: &CameraDesc, scene: &Path, scale: f64) -> Result<CameraDesc> {
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(Error::invalid("--scale", scale, "must be finite and > 0"));
+    }
+    let text = std::fs::read_to_string(scene).map_err(|e| Error::io(scene, e))?;
+    let v: toml::Value = toml::from_str(&text).map_err(|e| Error::parse(scene, e.to_string()))?;
+    let s = v.get("camera").and_then(|c| c.get("sensor"));
+    let num = |k: &str| s.and_then(|s| s.get(k)).and_then(|x| x.as_float().or_else(|| x.as_integer().map(|i| i as f64)));
+    let (w0, h0, p0) = match (num("width_px"), num("height_px"), num("pixel_pitch_mm")) {
+        (Some(w), Some(h), Some(p)) => (w, h, p),
+        // No [camera.sensor] (a glTF camera): undo the old scale approximately.
+        _ => (
+            desc.grid.width_px as f64 * desc.sensor_scale,
+            desc.grid.height_px as f64 * desc.sensor_scale,
+            desc.grid.pixel_pitch_mm / desc.sensor_scale,
+        ),
+    };
+    let w = (w0 / scale).round().max(1.0) as u32;
+    let h = (h0 / scale).round().max(1.0) as u32;
+    Ok(CameraDesc { grid: SensorGrid::new(p0 * scale, w, h)?, sensor_scale: scale, ..desc.clone() })
+}
+
+/// Everything about a sweep that does not need rendering.
+pub struct SweepPlan {
+    pub scene_path: PathBuf,
+    pub spec: SweepSpec,
+    /// The camera at the base pose, re-pivoted and re-scaled.
+    pub base: CameraDesc,
+    pub reference: CameraDesc,
+    pub frames: Vec<CameraDesc>,
+    pub plane: PlanePose,
+    pub homographies: Vec<Homography>,
+    pub render: RenderSettings,
+}
+
+/// Load a scene's sweep and resolve every frame's camera and homography.
+pub fn plan_sweep(loaded: &crate::scene::description::LoadedScene, opts: &SweepOptions) -> Result<SweepPlan> {
+    let path = &loaded.path;
+    let raw = loaded
+        .sweep
+        .as_ref()
+        .ok_or_else(|| Error::missing("sweep", format!("{} (the scene has no [sweep] table)", path.display())))?;
+    let spec = parse_sweep(raw, path, &loaded.camera_desc)?;
+    let mut base = repivot(&loaded.camera_desc, spec.pivot_from_reference_mm);
+    if let Some(s) = opts.scale {
+        base = rescale(&base, path, s)?;
+    }
+    let reference = frame_camera(&base, &spec, spec.reference_value)?;
+    let frames = spec.values.iter().map(|v| frame_camera(&base, &spec, *v)).collect::<Result<Vec<_>>>()?;
+    let plane = registration_plane(&base, &spec)?;
+    let homographies = frames.iter().map(|f| frame_homography(f, &reference, &plane)).collect::<Result<Vec<_>>>()?;
+    let mut render = loaded.render.clone();
+    if let Some(spp) = opts.spp {
+        if spp == 0 {
+            return Err(Error::invalid("--spp", 0, "must be ≥ 1"));
+        }
+        render.spp = spp;
+    }
+    if let Some(t) = opts.threads {
+        if t == 0 {
+            return Err(Error::invalid("--threads", 0, "must be ≥ 1"));
+        }
+        render.threads = Some(t);
+    }
+    if let Some(s) = opts.seed {
+        render.seed = s;
+    }
+    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render })
+}
+
+fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: &crate::render::RenderResult) -> serde_json::Value {
+    json!({
+        "software": dataset::Software::this(),
+        "scene": plan.scene_path.display().to_string(),
+        "image": what,
+        "lens_pose": pose_entry(&cam.lens_pose),
+        "sensor_pose": sensor_entry(cam),
+        "entrance_pupil_diameter_mm": cam.lens.entrance_pupil_diameter_mm,
+        "render": render_summary(result),
+    })
+}
+
+/// Render one image (frame or pinhole) and write PNG, JSON and — last — the EXR.
+fn render_image(
+    plan: &SweepPlan,
+    scene: &crate::scene::Scene,
+    accel: &Accel,
+    cam: &CameraDesc,
+    exr: &Path,
+    what: serde_json::Value,
+    progress: bool,
+) -> Result<f64> {
+    let camera = build_camera(cam)?;
+    let result = render_scene(scene, accel, &camera, &plan.render, progress)?;
+    write_png_srgb(&exr.with_extension("png"), &result.film.mean_image())?;
+    write_json(&exr.with_extension("json"), &sidecar(plan, what, cam, &result))?;
+    write_exr(exr, &result.film, &[Layer::Depth, Layer::Variance])?;
+    Ok(result.elapsed_s)
+}
+
+fn write_ground_truth(cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
+    let gt = ground_truth(cam, accel)?;
+    dataset::write_exr_channels(
+        path,
+        gt.width,
+        gt.height,
+        &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_CHANNEL, &gt.coc_px)],
+    )
+}
+
+/// Render a sweep into `out_dir` (see the module docs for the layout), resuming: frames already
+/// complete are kept. Writes `manifest.json` every time.
+pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Result<SweepReport> {
+    let start = Instant::now();
+    let loaded = load_scene_file(scene_path)?;
+    let plan = plan_sweep(&loaded, opts)?;
+    let n = plan.frames.len();
+    let (a, b) = opts.frames.unwrap_or((0, n));
+    if a >= b || b > n {
+        return Err(Error::invalid("--frames", format!("{a}..{b}"), format!("the sweep has frames 0..{n}")));
+    }
+    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let gt_on = plan.spec.ground_truth;
+    for sub in ["frames", "ground_truth"] {
+        if sub == "frames" || gt_on {
+            let d = out_dir.join(sub);
+            std::fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
+        }
+    }
+    // The pinhole reference (and the reference ground truth) belong to the run that owns frame 0.
+    let owns_reference = a == 0;
+
+    // Leftover temporaries of the files this run owns.
+    let mut frame_names = Vec::new();
+    let mut gt_names = Vec::new();
+    for k in a..b {
+        let f = frame_files(k, n, gt_on);
+        for p in [&f.exr, &f.png, &f.json] {
+            frame_names.push(Path::new(p).file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default());
+        }
+        if let Some(g) = &f.ground_truth {
+            gt_names.push(Path::new(g).file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default());
+        }
+    }
+    if owns_reference {
+        gt_names.push("reference.exr".into());
+    }
+    remove_stale_temps(&out_dir.join("frames"), &frame_names);
+    remove_stale_temps(&out_dir.join("ground_truth"), &gt_names);
+    if owns_reference {
+        remove_stale_temps(out_dir, &["reference_pinhole.exr".into(), "reference_pinhole.png".into(), "reference_pinhole.json".into()]);
+    }
+
+    let mut accel: Option<Accel> = None;
+    let get_accel = |accel: &mut Option<Accel>| -> Result<()> {
+        if accel.is_none() {
+            *accel = Some(Accel::build(&loaded.scene)?);
+        }
+        Ok(())
+    };
+    let mut report = SweepReport {
+        out_dir: out_dir.to_path_buf(),
+        manifest: out_dir.join(dataset::MANIFEST_FILE),
+        frames_total: n,
+        frames_requested: (a..b).collect(),
+        frames_rendered: Vec::new(),
+        frames_skipped: Vec::new(),
+        frame_render_s: Vec::new(),
+        ground_truth_written: Vec::new(),
+        pinhole_rendered: false,
+        complete: false,
+        contact_sheet: None,
+        elapsed_s: 0.0,
+    };
+    let unit = plan.spec.kind.unit();
+    let todo: Vec<usize> = (a..b)
+        .filter(|&k| {
+            let f = frame_files(k, n, gt_on);
+            !(exr_complete(&out_dir.join(&f.exr), w, h) && read_sidecar(&out_dir.join(&f.json)).is_some())
+        })
+        .collect();
+    let sweep_start = Instant::now();
+    let mut done_now = 0usize;
+    for k in a..b {
+        let f = frame_files(k, n, gt_on);
+        let cam = &plan.frames[k];
+        let value = plan.spec.values[k];
+        if let Some(g) = &f.ground_truth {
+            let p = out_dir.join(g);
+            if !gt_complete(&p, w, h) {
+                get_accel(&mut accel)?;
+                write_ground_truth(cam, accel.as_ref().unwrap_or_else(|| unreachable!()), &p)?;
+                report.ground_truth_written.push(k);
+            }
+        }
+        if !todo.contains(&k) {
+            report.frames_skipped.push(k);
+            continue;
+        }
+        get_accel(&mut accel)?;
+        if !opts.quiet {
+            eprintln!("sweep: frame {k} ({}/{} to render this run), {} = {value:+.4} {unit}", done_now + 1, todo.len(), plan.spec.kind.name());
+        }
+        let acc = accel.as_ref().unwrap_or_else(|| unreachable!());
+        let t = render_image(&plan, &loaded.scene, acc, cam, &out_dir.join(&f.exr), json!({ "frame": k, "value": value, "unit": unit }), !opts.quiet)?;
+        done_now += 1;
+        report.frames_rendered.push(k);
+        report.frame_render_s.push(t);
+        if !opts.quiet {
+            let per = sweep_start.elapsed().as_secs_f64() / done_now as f64;
+            eprintln!(
+                "sweep: frame {k} done in {t:.1} s; {done_now}/{} this run, about {:.0} s left",
+                todo.len(),
+                per * (todo.len() - done_now) as f64
+            );
+        }
+    }
+
+    // Pinhole reference and the reference pose's ground truth.
+    let pin_exr = out_dir.join("reference_pinhole.exr");
+    if owns_reference && plan.spec.pinhole_reference && !(exr_complete(&pin_exr, w, h) && read_sidecar(&pin_exr.with_extension("json")).is_some()) {
+        get_accel(&mut accel)?;
+        if !opts.quiet {
+            eprintln!("sweep: rendering the pinhole reference");
+        }
+        let mut pin = plan.reference.clone();
+        pin.lens.entrance_pupil_diameter_mm = 0.0;
+        let acc = accel.as_ref().unwrap_or_else(|| unreachable!());
+        render_image(&plan, &loaded.scene, acc, &pin, &pin_exr, json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": unit }), !opts.quiet)?;
+        report.pinhole_rendered = true;
+    }
+    let ref_gt = out_dir.join("ground_truth/reference.exr");
+    if owns_reference && gt_on && !gt_complete(&ref_gt, w, h) {
+        get_accel(&mut accel)?;
+        write_ground_truth(&plan.reference, accel.as_ref().unwrap_or_else(|| unreachable!()), &ref_gt)?;
+    }
+
+    // Manifest (always) and contact sheet (once everything is there).
+    let mut manifest = build_manifest(&plan, out_dir)?;
+    if manifest.frames.iter().all(|f| f.complete) {
+        let sheet = out_dir.join("contact_sheet.png");
+        if !report.frames_rendered.is_empty() || !sheet.is_file() {
+            write_contact_sheet(&manifest, out_dir, &sheet)?;
+        }
+        manifest.contact_sheet = Some("contact_sheet.png".into());
+        report.contact_sheet = Some(sheet);
+    }
+    write_json(&report.manifest, &serde_json::to_value(&manifest).map_err(|e| Error::parse(&report.manifest, e.to_string()))?)?;
+    report.complete = manifest.complete;
+    report.elapsed_s = start.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// The manifest of a planned sweep, with completeness read from `out_dir`.
+pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
+    let n = plan.frames.len();
+    let gt_on = plan.spec.ground_truth;
+    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let p = dataset::mat3_from_rows(&plan.base.grid.pixel_from_sensor_matrix());
+    let exact = plan.homographies.iter().all(|h| h.depth_independent);
+    let frames: Vec<FrameEntry> = (0..n)
+        .map(|k| {
+            let files = frame_files(k, n, gt_on);
+            let side = read_sidecar(&out_dir.join(&files.json));
+            let complete = exr_complete(&out_dir.join(&files.exr), w, h)
+                && side.is_some()
+                && files.ground_truth.as_ref().is_none_or(|g| gt_complete(&out_dir.join(g), w, h));
+            let side = side.unwrap_or_default();
+            let hom = &plan.homographies[k];
+            FrameEntry {
+                index: k,
+                value: plan.spec.values[k],
+                lens_pose: pose_entry(&plan.frames[k].lens_pose),
+                sensor_pose: sensor_entry(&plan.frames[k]),
+                files,
+                complete,
+                spp: side.spp,
+                estimated_relative_error: side.estimated_relative_error,
+                render_time_s: side.render_time_s,
+                homography: HomographyEntry {
+                    to_reference_mm: hom.rows(),
+                    to_reference_px: dataset::rows_from_mat3(&hom.in_pixels(p)),
+                    exact: hom.depth_independent,
+                },
+            }
+        })
+        .collect();
+    let pinhole = plan.spec.pinhole_reference.then(|| ImageFiles {
+        exr: "reference_pinhole.exr".into(),
+        png: "reference_pinhole.png".into(),
+        json: "reference_pinhole.json".into(),
+        ground_truth: gt_on.then(|| "ground_truth/reference.exr".into()),
+    });
+    let pin_ok = !plan.spec.pinhole_reference || exr_complete(&out_dir.join("reference_pinhole.exr"), w, h);
+    let gt_ok = !gt_on || gt_complete(&out_dir.join("ground_truth/reference.exr"), w, h);
+    let complete = frames.iter().all(|f| f.complete) && pin_ok && gt_ok;
+    let reference_frame = plan.spec.values.iter().position(|v| (v - plan.spec.reference_value).abs() < 1e-9);
+    let tilt = plan.spec.kind.is_tilt();
+    let d = plan.spec.tilt_direction;
+    Ok(Manifest {
+        format_version: dataset::MANIFEST_FORMAT_VERSION,
+        software: dataset::Software::this(),
+        scene: plan.scene_path.display().to_string(),
+        camera: serde_json::to_value(&plan.base).map_err(|e| Error::parse(&plan.scene_path, format!("camera JSON: {e}")))?,
+        render: plan.render.clone(),
+        pixel_mapping: pixel_mapping(&plan.base.grid),
+        sweep: dataset::SweepSummary {
+            kind: plan.spec.kind.name().into(),
+            values: plan.spec.values.clone(),
+            unit: plan.spec.kind.unit().into(),
+            tilt_direction: tilt.then_some(d),
+            rotation_axis: tilt.then(|| DVec3::new(-d[1], d[0], 0.0).normalize().to_array()),
+            pivot_from_reference_mm: plan.base.pivot_from_reference_mm,
+            pivot_from_entrance_pupil_mm: -plan.base.lens.entrance_pupil_mm,
+            world_from_camera: plan.base.world_from_camera().transpose().to_cols_array_2d(),
+        },
+        reference: dataset::ReferenceEntry {
+            value: plan.spec.reference_value,
+            frame: reference_frame,
+            lens_pose: pose_entry(&plan.reference.lens_pose),
+            sensor_pose: sensor_entry(&plan.reference),
+        },
+        registration: dataset::Registration {
+            homography_exact: exact,
+            registration_plane: (!exact).then(|| dataset::PlaneEntry {
+                z_camera_mm: plan.plane.distance_mm,
+                distance_from_reference_mm: -(plan.plane.distance_mm + plan.base.pivot_from_reference_mm),
+                normal: plan.plane.normal().to_array(),
+            }),
+            direction: "frame_to_reference".into(),
+        },
+        frames,
+        reference_pinhole: pinhole,
+        ground_truth: gt_on.then(|| dataset::GroundTruthInfo {
+            channels: vec![dataset::GT_DEPTH_CHANNEL.into(), dataset::GT_COC_CHANNEL.into()],
+            miss_value: dataset::GROUND_TRUTH_MISS,
+            description: "Z: distance (mm) along the chief ray of the pixel centre (from the entrance-pupil centre) to the first surface; coc_px: major-axis diameter (pixels) of the geometric blur ellipse of that point on this frame's sensor (exit-pupil rim, 32 points, through the conjugate point); miss_value where the chief ray hits nothing".into(),
+        }),
+        contact_sheet: None,
+        complete,
+    })
+}
+
+/// All frames downscaled into one grid (row-major in frame order), each labelled with its index
+/// and swept value (degrees or mm, as `sweep.unit`).
+pub fn write_contact_sheet(manifest: &Manifest, dir: &Path, out: &Path) -> Result<()> {
+    let n = manifest.frames.len();
+    if n == 0 {
+        return Ok(());
+    }
+    let cols = (n as f64).sqrt().ceil() as u32;
+    let rows = (n as u32).div_ceil(cols);
+    let (w, h) = (manifest.pixel_mapping.width_px, manifest.pixel_mapping.height_px);
+    // Integer box downscale so the sheet is at most ~1600 px wide.
+    let f = ((w * cols) as f64 / 1600.0).ceil().max(1.0) as u32;
+    let (cw, ch) = ((w / f).max(1), (h / f).max(1));
+    let gap = 4u32;
+    let mut sheet = Image::new(cols * cw + (cols + 1) * gap, rows * ch + (rows + 1) * gap);
+    for v in sheet.data.iter_mut() {
+        *v = [0.18; 3];
+    }
+    for (k, fr) in manifest.frames.iter().enumerate() {
+        let img = read_exr_layers(&dir.join(&fr.files.exr))?.rgb;
+        let (cx, cy) = (k as u32 % cols, k as u32 / cols);
+        let (x0, y0) = (gap + cx * (cw + gap), gap + cy * (ch + gap));
+        let mut cell = Image::new(cw, ch);
+        for y in 0..ch {
+            for x in 0..cw {
+                let mut s = [0.0f64; 3];
+                let mut c = 0.0;
+                for yy in y * f..((y + 1) * f).min(img.height) {
+                    for xx in x * f..((x + 1) * f).min(img.width) {
+                        let p = img.get(xx, yy);
+                        for i in 0..3 {
+                            s[i] += p[i] as f64;
+                        }
+                        c += 1.0;
+                    }
+                }
+                let c = if c > 0.0 { c } else { 1.0 };
+                cell.set(x, y, [(s[0] / c) as f32, (s[1] / c) as f32, (s[2] / c) as f32]);
+            }
+        }
+        let label = format!("{k}  {:+.2}", fr.value);
+        let scale = (cw / 120).clamp(1, 3);
+        dataset::draw_label(&mut cell, 2, 2, scale, &label);
+        for y in 0..ch {
+            for x in 0..cw {
+                sheet.set(x0 + x, y0 + y, cell.get(x, y));
+            }
+        }
+    }
+    write_png_srgb(out, &sheet)
+}

@@ -1,0 +1,407 @@
+//! Registration and omnifocus fusion of a sweep dataset (paper §4).
+//!
+//! Reads `DIR/manifest.json`, warps every frame onto the reference frame with its analytic
+//! homography (`homography.to_reference_px`; Lanczos-3 by default, a resampler that does not
+//! blur), and fuses the registered stack ([`crate::fusion::fuse`]) by per-pixel argmax of a focus
+//! measure (the paper's method) and by Laplacian-pyramid blending. Writes into `DIR/fused/` (or
+//! `OUT`):
+//! - `omnifocus_argmax.exr/.png`, `omnifocus_pyramid.exr/.png` (linear EXR, sRGB PNG);
+//! - `index_map.png`: the frame chosen at each pixel (colour map from frame 0, dark violet, to
+//!   the last frame, yellow; black where no frame covers the pixel) and `index_map.json` legend;
+//! - `fuse.json` ([`FuseReport`]): PSNR and SSIM (sRGB display values, peak 1) of each fused
+//!   image, and of every registered frame, against `reference_pinhole` when it exists; and per
+//!   depth region the mean focus measure of every registered frame, the best single frame and
+//!   each fused image.
+//!
+//! Depth regions: the chief-ray depth map of the reference pose (`ground_truth/reference.exr`,
+//! else the reference frame's, else the pinhole's mean-depth layer) is segmented by sorting the
+//! depths of the pixels that hit something and cutting wherever consecutive depths differ by more
+//! than [`DEPTH_GAP`] (relative). Regions smaller than [`MIN_REGION_PX`] are dropped. For the
+//! card scene this yields the three cards. A frame's mean focus in a region uses only the region
+//! pixels that frame covers completely after warping.
+
+use crate::dataset::{self, read_manifest, Manifest, MANIFEST_FILE};
+use crate::error::{Error, Result};
+use crate::fusion::metrics::{mean_in_region, psnr, ssim, Region, ValueSpace};
+use crate::fusion::{focus_map, fuse, register, FocusMeasure, FusionMethod, Resampler};
+use crate::output::{read_exr_layers, write_exr_image, write_json, write_png_srgb};
+use crate::raster::Image;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Relative depth gap that separates two regions.
+pub const DEPTH_GAP: f64 = 0.03;
+/// Smallest region kept (pixels).
+pub const MIN_REGION_PX: usize = 16;
+
+/// Options of [`fuse_dataset`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct FuseOptions {
+    pub measure: FocusMeasure,
+    pub methods: Vec<FusionMethod>,
+    pub resampler: Resampler,
+}
+
+impl Default for FuseOptions {
+    fn default() -> Self {
+        FuseOptions {
+            measure: FocusMeasure::default(),
+            methods: vec![FusionMethod::Argmax, FusionMethod::default()],
+            resampler: Resampler::Lanczos3,
+        }
+    }
+}
+
+/// `log[:SIGMA_PX]` (default 1.5), `lapvar[:WINDOW_PX]` (default 9), `tenengrad[:WINDOW_PX]`
+/// (default 9).
+pub fn parse_measure(s: &str) -> Result<FocusMeasure> {
+    let (name, arg) = match s.split_once(':') {
+        Some((n, a)) => (n, Some(a)),
+        None => (s, None),
+    };
+    let num = |d: f64| -> Result<f64> {
+        match arg {
+            None => Ok(d),
+            Some(a) => a.trim().parse::<f64>().map_err(|_| Error::invalid("--measure", s, "the value after ':' must be a number")),
+        }
+    };
+    let m = match name.trim().to_ascii_lowercase().as_str() {
+        "log" => FocusMeasure::LoG { sigma_px: num(1.5)? },
+        "lapvar" | "laplacian_variance" => FocusMeasure::LaplacianVariance { window_px: num(9.0)? as u32 },
+        "tenengrad" => FocusMeasure::Tenengrad { window_px: num(9.0)? as u32 },
+        _ => return Err(Error::invalid("--measure", s, "expected log[:sigma_px], lapvar[:window_px] or tenengrad[:window_px]")),
+    };
+    m.validate()?;
+    Ok(m)
+}
+
+/// `argmax` or `pyramid[:LEVELS]` (default 6).
+pub fn parse_method(s: &str) -> Result<FusionMethod> {
+    let (name, arg) = match s.split_once(':') {
+        Some((n, a)) => (n, Some(a)),
+        None => (s, None),
+    };
+    match name.trim().to_ascii_lowercase().as_str() {
+        "argmax" if arg.is_none() => Ok(FusionMethod::Argmax),
+        "pyramid" => {
+            let levels = match arg {
+                None => 6,
+                Some(a) => a.trim().parse::<u32>().map_err(|_| Error::invalid("--method", s, "levels must be an integer"))?,
+            };
+            if levels == 0 || levels > 32 {
+                return Err(Error::invalid("--method", s, "levels must be in [1, 32]"));
+            }
+            Ok(FusionMethod::Pyramid { levels })
+        }
+        _ => Err(Error::invalid("--method", s, "expected argmax or pyramid[:levels]")),
+    }
+}
+
+/// `lanczos3` | `bicubic` | `bilinear`.
+pub fn parse_resampler(s: &str) -> Result<Resampler> {
+    match s.trim().to_ascii_lowercase().as_str() {
+        "lanczos3" | "lanczos" => Ok(Resampler::Lanczos3),
+        "bicubic" | "cubic" => Ok(Resampler::Bicubic),
+        "bilinear" | "linear" => Ok(Resampler::Bilinear),
+        _ => Err(Error::invalid("--resampler", s, "expected lanczos3, bicubic or bilinear")),
+    }
+}
+
+/// File-name tag of a method.
+pub fn method_name(m: FusionMethod) -> &'static str {
+    match m {
+        FusionMethod::Argmax => "argmax",
+        FusionMethod::Pyramid { .. } => "pyramid",
+    }
+}
+
+fn measure_name(m: FocusMeasure) -> String {
+    match m {
+        FocusMeasure::LoG { sigma_px } => format!("log:{sigma_px}"),
+        FocusMeasure::LaplacianVariance { window_px } => format!("lapvar:{window_px}"),
+        FocusMeasure::Tenengrad { window_px } => format!("tenengrad:{window_px}"),
+    }
+}
+
+fn resampler_name(r: Resampler) -> &'static str {
+    match r {
+        Resampler::Lanczos3 => "lanczos3",
+        Resampler::Bicubic => "bicubic",
+        Resampler::Bilinear => "bilinear",
+    }
+}
+
+/// Quality of one image against the pinhole reference.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Quality {
+    pub psnr_db: f64,
+    pub ssim: f64,
+}
+
+/// One fused image.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FusedOutput {
+    pub method: String,
+    pub exr: PathBuf,
+    pub png: PathBuf,
+    /// Against the pinhole reference (sRGB, peak 1), when it exists.
+    pub vs_pinhole: Option<Quality>,
+}
+
+/// One depth region and how sharp every image is there.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RegionReport {
+    pub index: usize,
+    pub pixels: usize,
+    pub depth_min_mm: f64,
+    pub depth_max_mm: f64,
+    /// Bounding box in reference pixels: [x0, y0, x1, y1) (half-open).
+    pub bbox_px: [u32; 4],
+    pub centroid_px: [f64; 2],
+    /// Mean focus measure of every registered frame (NaN-free: null where the frame covers none
+    /// of the region).
+    pub frame_focus: Vec<Option<f64>>,
+    pub best_frame: Option<usize>,
+    pub best_frame_focus: Option<f64>,
+    pub worst_frame: Option<usize>,
+    pub worst_frame_focus: Option<f64>,
+    /// Mean focus of each fused image ("argmax", "pyramid").
+    pub fused_focus: BTreeMap<String, f64>,
+    /// Mean focus of the pinhole reference.
+    pub pinhole_focus: Option<f64>,
+}
+
+/// What [`fuse_dataset`] did and measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FuseReport {
+    pub dataset: PathBuf,
+    pub out_dir: PathBuf,
+    pub frames: usize,
+    pub measure: String,
+    pub resampler: String,
+    pub outputs: Vec<FusedOutput>,
+    pub index_map: PathBuf,
+    /// Registered frame k against the pinhole reference.
+    pub frames_vs_pinhole: Option<Vec<Quality>>,
+    pub regions: Vec<RegionReport>,
+    pub depth_source: Option<String>,
+    pub elapsed_s: f64,
+}
+
+/// Segment a depth map (values ≤ 0 or non-finite = no hit) into regions separated by relative
+/// depth gaps > `gap`; regions below `min_px` pixels are dropped. Returns (mask, min, max) per
+/// region, nearest first.
+pub fn depth_regions(depth: &[f32], gap: f64, min_px: usize) -> Vec<(Vec<bool>, f64, f64)> {
+    let mut d: Vec<f64> = depth.iter().filter(|v| v.is_finite() && **v > 0.0).map(|v| *v as f64).collect();
+    d.sort_by(|a, b| a.total_cmp(b));
+    let mut ranges = Vec::new();
+    let mut lo = 0usize;
+    for i in 1..=d.len() {
+        if i == d.len() || d[i] > d[i - 1] * (1.0 + gap) {
+            if i > lo {
+                ranges.push((d[lo], d[i - 1], i - lo));
+            }
+            lo = i;
+        }
+    }
+    ranges
+        .into_iter()
+        .filter(|r| r.2 >= min_px)
+        .map(|(a, b, _)| {
+            let mask = depth.iter().map(|v| v.is_finite() && (*v as f64) >= a && (*v as f64) <= b).collect();
+            (mask, a, b)
+        })
+        .collect()
+}
+
+fn quality(a: &Image, pin: &Image) -> Result<Quality> {
+    Ok(Quality { psnr_db: psnr(a, pin, 1.0, ValueSpace::Srgb)?, ssim: ssim(a, pin, 1.0, ValueSpace::Srgb)? })
+}
+
+fn region_mean(map: &[f32], w: u32, h: u32, mask: &[bool]) -> Result<Option<f64>> {
+    if !mask.iter().any(|m| *m) {
+        return Ok(None);
+    }
+    Ok(Some(mean_in_region(map, w, h, Region::Mask(mask))?))
+}
+
+/// Register and fuse the dataset in `dir` (see the module docs). `out` defaults to `DIR/fused`.
+pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Result<FuseReport> {
+    let start = Instant::now();
+    if opts.methods.is_empty() {
+        return Err(Error::invalid("--method", "(none)", "give at least one fusion method"));
+    }
+    opts.measure.validate()?;
+    let mpath = dir.join(MANIFEST_FILE);
+    let m: Manifest = read_manifest(&mpath)?;
+    if m.frames.is_empty() {
+        return Err(Error::parse(&mpath, "the manifest lists no frames"));
+    }
+    let (w, h) = (m.pixel_mapping.width_px, m.pixel_mapping.height_px);
+    let mut frames = Vec::with_capacity(m.frames.len());
+    let mut hs = Vec::with_capacity(m.frames.len());
+    for f in &m.frames {
+        let p = dir.join(&f.files.exr);
+        if !p.is_file() {
+            return Err(Error::io(&p, std::io::Error::new(std::io::ErrorKind::NotFound, format!("frame {} is missing: finish the sweep first (re-run `tiltlens sweep`)", f.index))));
+        }
+        let img = read_exr_layers(&p)?.rgb;
+        if (img.width, img.height) != (w, h) {
+            return Err(Error::parse(&p, format!("is {}x{}, the manifest says {w}x{h}", img.width, img.height)));
+        }
+        frames.push(img);
+        hs.push(dataset::mat3_from_rows(&f.homography.to_reference_px));
+    }
+    let (reg, cov) = register(&frames, &hs, w, h, opts.resampler)?;
+    drop(frames);
+
+    let out_dir = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join("fused"));
+    std::fs::create_dir_all(&out_dir).map_err(|e| Error::io(&out_dir, e))?;
+
+    let pinhole = match &m.reference_pinhole {
+        Some(p) if dir.join(&p.exr).is_file() => Some(read_exr_layers(&dir.join(&p.exr))?),
+        _ => None,
+    };
+    let pin_rgb = pinhole.as_ref().map(|p| &p.rgb);
+
+    let mut outputs = Vec::new();
+    let mut fused_images: Vec<(String, Image)> = Vec::new();
+    let mut index_written = false;
+    let index_path = out_dir.join("index_map.png");
+    for method in &opts.methods {
+        let fused = fuse(&reg, Some(&cov), opts.measure, *method)?;
+        let name = method_name(*method);
+        let exr = out_dir.join(format!("omnifocus_{name}.exr"));
+        let png = out_dir.join(format!("omnifocus_{name}.png"));
+        write_exr_image(&exr, &fused.image)?;
+        write_png_srgb(&png, &fused.image)?;
+        if !index_written {
+            // The index map is the same for every method (argmax selection of the focus measure).
+            let n = reg.len();
+            let rgb: Vec<[u8; 3]> = fused
+                .index_map
+                .iter()
+                .zip(&fused.coverage)
+                .map(|(&k, &c)| if c <= 0.0 { [0, 0, 0] } else { dataset::colormap(if n > 1 { k as f64 / (n - 1) as f64 } else { 0.0 }) })
+                .collect();
+            dataset::write_png_rgb8(&index_path, w, h, &rgb)?;
+            let legend: Vec<serde_json::Value> = m
+                .frames
+                .iter()
+                .map(|f| serde_json::json!({ "frame": f.index, "value": f.value, "rgb": dataset::colormap(if n > 1 { f.index as f64 / (n - 1) as f64 } else { 0.0 }) }))
+                .collect();
+            write_json(&out_dir.join("index_map.json"), &serde_json::json!({ "unit": m.sweep.unit, "uncovered_rgb": [0, 0, 0], "frames": legend }))?;
+            index_written = true;
+        }
+        let q = match pin_rgb {
+            Some(p) => Some(quality(&fused.image, p)?),
+            None => None,
+        };
+        outputs.push(FusedOutput { method: name.into(), exr, png, vs_pinhole: q });
+        fused_images.push((name.into(), fused.image));
+    }
+    let frames_vs_pinhole = match pin_rgb {
+        Some(p) => Some(reg.iter().map(|f| quality(f, p)).collect::<Result<Vec<_>>>()?),
+        None => None,
+    };
+
+    // Depth regions from the reference pose's chief-ray depth.
+    let mut depth_source = None;
+    let mut depth: Option<Vec<f32>> = None;
+    if let Some(g) = m.reference_pinhole.as_ref().and_then(|p| p.ground_truth.as_ref()) {
+        if let Ok(c) = dataset::read_exr_channels(&dir.join(g)) {
+            depth = c.get(dataset::GT_DEPTH_CHANNEL).map(|d| d.to_vec());
+            depth_source = Some(g.clone());
+        }
+    }
+    if depth.is_none() {
+        if let Some(g) = m.reference.frame.and_then(|k| m.frames[k].files.ground_truth.clone()) {
+            if let Ok(c) = dataset::read_exr_channels(&dir.join(&g)) {
+                depth = c.get(dataset::GT_DEPTH_CHANNEL).map(|d| d.to_vec());
+                depth_source = Some(g);
+            }
+        }
+    }
+    if depth.is_none() {
+        if let Some(d) = pinhole.as_ref().and_then(|p| p.depth.clone()) {
+            depth = Some(d);
+            depth_source = m.reference_pinhole.as_ref().map(|p| format!("{} (Z layer)", p.exr));
+        }
+    }
+    let mut regions = Vec::new();
+    if let Some(depth) = depth.filter(|d| d.len() == w as usize * h as usize) {
+        let frame_maps: Vec<Vec<f32>> = reg.iter().map(|f| focus_map(f, opts.measure)).collect::<Result<_>>()?;
+        let fused_maps: Vec<(String, Vec<f32>)> =
+            fused_images.iter().map(|(n, img)| Ok((n.clone(), focus_map(img, opts.measure)?))).collect::<Result<_>>()?;
+        let pin_map = match pin_rgb {
+            Some(p) => Some(focus_map(p, opts.measure)?),
+            None => None,
+        };
+        for (i, (mask, lo, hi)) in depth_regions(&depth, DEPTH_GAP, MIN_REGION_PX).into_iter().enumerate() {
+            let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0u32, 0u32);
+            let (mut sx, mut sy, mut cnt) = (0.0f64, 0.0f64, 0usize);
+            for (j, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
+                let (x, y) = ((j % w as usize) as u32, (j / w as usize) as u32);
+                x0 = x0.min(x);
+                y0 = y0.min(y);
+                x1 = x1.max(x + 1);
+                y1 = y1.max(y + 1);
+                sx += x as f64 + 0.5;
+                sy += y as f64 + 0.5;
+                cnt += 1;
+            }
+            let mut frame_focus = Vec::with_capacity(reg.len());
+            for (k, fm) in frame_maps.iter().enumerate() {
+                let covered: Vec<bool> = mask.iter().zip(&cov[k]).map(|(m, c)| *m && *c >= 0.999).collect();
+                frame_focus.push(region_mean(fm, w, h, &covered)?);
+            }
+            let valid = || frame_focus.iter().enumerate().filter_map(|(k, v)| v.map(|v| (k, v)));
+            let best = valid().max_by(|a, b| a.1.total_cmp(&b.1));
+            let worst = valid().min_by(|a, b| a.1.total_cmp(&b.1));
+            let mut fused_focus = BTreeMap::new();
+            for (n, fm) in &fused_maps {
+                if let Some(v) = region_mean(fm, w, h, &mask)? {
+                    fused_focus.insert(n.clone(), v);
+                }
+            }
+            let pinhole_focus = match &pin_map {
+                Some(pm) => region_mean(pm, w, h, &mask)?,
+                None => None,
+            };
+            regions.push(RegionReport {
+                index: i,
+                pixels: cnt,
+                depth_min_mm: lo,
+                depth_max_mm: hi,
+                bbox_px: [x0, y0, x1, y1],
+                centroid_px: [sx / cnt.max(1) as f64, sy / cnt.max(1) as f64],
+                best_frame: best.map(|b| b.0),
+                best_frame_focus: best.map(|b| b.1),
+                worst_frame: worst.map(|b| b.0),
+                worst_frame_focus: worst.map(|b| b.1),
+                frame_focus,
+                fused_focus,
+                pinhole_focus,
+            });
+        }
+    }
+
+    let report = FuseReport {
+        dataset: dir.to_path_buf(),
+        out_dir: out_dir.clone(),
+        frames: reg.len(),
+        measure: measure_name(opts.measure),
+        resampler: resampler_name(opts.resampler).into(),
+        outputs,
+        index_map: index_path,
+        frames_vs_pinhole,
+        regions,
+        depth_source,
+        elapsed_s: start.elapsed().as_secs_f64(),
+    };
+    let jpath = out_dir.join("fuse.json");
+    write_json(&jpath, &serde_json::to_value(&report).map_err(|e| Error::parse(&jpath, e.to_string()))?)?;
+    Ok(report)
+}
