@@ -259,6 +259,13 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
 
     let out_dir = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join("fused"));
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::io(&out_dir, e))?;
+    // The registered frames themselves (what the fusion sees), for inspection and comparison
+    // with other registered stacks such as the paper's Zemax frames.
+    let reg_dir = out_dir.join("registered");
+    std::fs::create_dir_all(&reg_dir).map_err(|e| Error::io(&reg_dir, e))?;
+    for (f, img) in m.frames.iter().zip(&reg) {
+        write_png_srgb(&reg_dir.join(format!("frame_{:03}.png", f.index)), img)?;
+    }
 
     let pinhole = match &m.reference_pinhole {
         Some(p) if dir.join(&p.exr).is_file() => Some(read_exr_layers(&dir.join(&p.exr))?),
