@@ -12,7 +12,6 @@ use crate::error::{Error, Result};
 use crate::output::write_atomic;
 use crate::scene::description::RenderSettings;
 use serde::{Deserialize, Serialize};
-use std::io::{Seek, Write};
 use std::path::Path;
 
 /// File name of the manifest inside a dataset directory.
@@ -227,89 +226,8 @@ pub fn rows_from_mat3(m: &glam::DMat3) -> [[f64; 3]; 3] {
 // ---------------------------------------------------------------------------------------------
 // EXR with arbitrary float channels (ground truth), and 8-bit PNGs (index maps).
 
-/// Write a float32 EXR (ZIP, lossless) with the named channels, atomically.
-pub fn write_exr_channels(path: &Path, width: u32, height: u32, channels: &[(&str, &[f32])]) -> Result<()> {
-    use exr::prelude as x;
-    use exr::prelude::traits::WritableImage;
-    let n = width as usize * height as usize;
-    if n == 0 {
-        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{width}x{height}"), "an EXR needs at least one pixel"));
-    }
-    let mut list: Vec<x::AnyChannel<x::FlatSamples>> = Vec::new();
-    for (name, data) in channels {
-        if data.len() != n {
-            return Err(Error::invalid(format!("{}: channel {name}", path.display()), data.len(), format!("need {n} values")));
-        }
-        list.push(x::AnyChannel::new(*name, x::FlatSamples::F32(data.to_vec())));
-    }
-    let layer = x::Layer::new(
-        (width as usize, height as usize),
-        x::LayerAttributes::default(),
-        x::Encoding::SMALL_LOSSLESS,
-        x::AnyChannels::sort(x::SmallVec::from_vec(list)),
-    );
-    let image = x::Image::from_layer(layer);
-    write_atomic(path, |out| {
-        image
-            .write()
-            .to_buffered(Fwd(out))
-            .map_err(|e| Error::parse(path, format!("EXR encoding failed: {e}")))
-    })
-}
-
-/// Forwards `Write + Seek` to a borrowed writer (`exr` takes its writer by value).
-struct Fwd<'a, W: Write + Seek>(&'a mut W);
-impl<W: Write + Seek> Write for Fwd<'_, W> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.write(buf)
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.0.flush()
-    }
-}
-impl<W: Write + Seek> Seek for Fwd<'_, W> {
-    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
-        self.0.seek(pos)
-    }
-}
-
-/// The float channels of an EXR (first valid layer), converted to f32.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ExrChannels {
-    pub width: u32,
-    pub height: u32,
-    pub channels: Vec<(String, Vec<f32>)>,
-}
-
-impl ExrChannels {
-    pub fn get(&self, name: &str) -> Option<&[f32]> {
-        self.channels.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice())
-    }
-}
-
-/// Read every channel of an EXR.
-pub fn read_exr_channels(path: &Path) -> Result<ExrChannels> {
-    use exr::prelude::traits::*;
-    let image = exr::prelude::read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| match e {
-            exr::error::Error::Io(io) => Error::io(path, io),
-            other => Error::parse(path, format!("not a readable OpenEXR file: {other}")),
-        })?;
-    let layer = &image.layer_data;
-    let channels = layer
-        .channel_data
-        .list
-        .iter()
-        .map(|c| (c.name.to_string(), c.sample_data.values_as_f32().collect()))
-        .collect();
-    Ok(ExrChannels { width: layer.size.width() as u32, height: layer.size.height() as u32, channels })
-}
+// EXR channel I/O lives with the rest of the EXR code.
+pub use crate::output::{read_exr_channels, write_exr_channels, ExrChannels};
 
 /// Write an 8-bit RGB PNG from ready-made display values (no colour conversion), atomically.
 pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb: &[[u8; 3]]) -> Result<()> {

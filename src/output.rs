@@ -121,21 +121,15 @@ fn check_len(path: &Path, what: &str, len: usize, w: u32, h: u32) -> Result<()> 
 
 /// Write a float32 EXR with RGB and whichever layers `layers` holds.
 pub fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
-    use exr::prelude as x;
-    use exr::prelude::traits::WritableImage;
     let (w, h) = (layers.rgb.width, layers.rgb.height);
-    if w == 0 || h == 0 {
-        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{w}x{h}"), "an EXR needs at least one pixel"));
-    }
-    check_len(path, "rgb", layers.rgb.data.len(), w, h)?;
-    let mut channels: Vec<x::AnyChannel<x::FlatSamples>> = Vec::new();
-    let mut push3 = |names: &[&str], img: &Image, what: &str| -> Result<()> {
+    let mut planes: Vec<(&str, Vec<f32>)> = Vec::new();
+    let mut push3 = |names: &'static [&'static str], img: &Image, what: &str| -> Result<()> {
         check_len(path, what, img.data.len(), w, h)?;
         if (img.width, img.height) != (w, h) {
             return Err(Error::invalid(format!("{}: {what}", path.display()), format!("{}x{}", img.width, img.height), format!("must match the {w}x{h} image")));
         }
         for (c, name) in names.iter().enumerate() {
-            channels.push(x::AnyChannel::new(*name, x::FlatSamples::F32(img.data.iter().map(|p| p[c]).collect())));
+            planes.push((name, img.data.iter().map(|p| p[c]).collect()));
         }
         Ok(())
     };
@@ -150,14 +144,32 @@ pub fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
         push3(Layer::Variance.channel_names(), v, "variance")?;
     }
     if let Some(d) = &layers.depth {
-        check_len(path, "depth", d.len(), w, h)?;
-        channels.push(x::AnyChannel::new("Z", x::FlatSamples::F32(d.clone())));
+        planes.push(("Z", d.clone()));
+    }
+    let refs: Vec<(&str, &[f32])> = planes.iter().map(|(n, v)| (*n, v.as_slice())).collect();
+    write_exr_channels(path, w, h, &refs)
+}
+
+/// Write a float32 EXR (ZIP, lossless) with the named channels, atomically.
+pub fn write_exr_channels(path: &Path, width: u32, height: u32, channels: &[(&str, &[f32])]) -> Result<()> {
+    use exr::prelude as x;
+    use exr::prelude::traits::WritableImage;
+    let n = width as usize * height as usize;
+    if n == 0 {
+        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{width}x{height}"), "an EXR needs at least one pixel"));
+    }
+    let mut list: Vec<x::AnyChannel<x::FlatSamples>> = Vec::new();
+    for (name, data) in channels {
+        if data.len() != n {
+            return Err(Error::invalid(format!("{}: channel {name}", path.display()), data.len(), format!("need {n} values")));
+        }
+        list.push(x::AnyChannel::new(*name, x::FlatSamples::F32(data.to_vec())));
     }
     let layer = x::Layer::new(
-        (w as usize, h as usize),
+        (width as usize, height as usize),
         x::LayerAttributes::default(),
         x::Encoding::SMALL_LOSSLESS,
-        x::AnyChannels::sort(x::SmallVec::from_vec(channels)),
+        x::AnyChannels::sort(x::SmallVec::from_vec(list)),
     );
     let image = x::Image::from_layer(layer);
     write_atomic(path, |out| {
@@ -166,6 +178,44 @@ pub fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
             .to_buffered(SeekWrap(out))
             .map_err(|e| Error::parse(path, format!("EXR encoding failed: {e}")))
     })
+}
+
+/// The float channels of an EXR (first valid layer), converted to f32.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExrChannels {
+    pub width: u32,
+    pub height: u32,
+    pub channels: Vec<(String, Vec<f32>)>,
+}
+
+impl ExrChannels {
+    pub fn get(&self, name: &str) -> Option<&[f32]> {
+        self.channels.iter().find(|(n, _)| n == name).map(|(_, v)| v.as_slice())
+    }
+}
+
+/// Read every channel of an EXR.
+pub fn read_exr_channels(path: &Path) -> Result<ExrChannels> {
+    use exr::prelude::traits::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| match e {
+            exr::error::Error::Io(io) => Error::io(path, io),
+            other => Error::parse(path, format!("not a readable OpenEXR file: {other}")),
+        })?;
+    let layer = &image.layer_data;
+    let channels = layer
+        .channel_data
+        .list
+        .iter()
+        .map(|c| (c.name.to_string(), c.sample_data.values_as_f32().collect()))
+        .collect();
+    Ok(ExrChannels { width: layer.size.width() as u32, height: layer.size.height() as u32, channels })
 }
 
 /// `exr` needs `Write + Seek`; `&mut BufWriter<File>` is both, this only forwards.
@@ -197,32 +247,17 @@ pub fn write_exr_image(path: &Path, image: &Image) -> Result<()> {
 /// Read every channel tiltlens knows from an EXR (first valid layer). `R`, `G`, `B` are required;
 /// a layer is returned when all its channels are present. Any sample type is converted to f32.
 pub fn read_exr_layers(path: &Path) -> Result<ExrLayers> {
-    use exr::prelude::traits::*;
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| match e {
-            exr::error::Error::Io(io) => Error::io(path, io),
-            other => Error::parse(path, format!("not a readable OpenEXR file: {other}")),
-        })?;
-    let layer = &image.layer_data;
-    let (w, h) = (layer.size.width(), layer.size.height());
-    let channel = |name: &str| -> Option<Vec<f32>> {
-        layer.channel_data.list.iter().find(|c| c.name.eq(name)).map(|c| c.sample_data.values_as_f32().collect())
-    };
+    let c = read_exr_channels(path)?;
+    let (w, h) = (c.width, c.height);
     let three = |names: &[&str]| -> Option<Image> {
-        let cs: Vec<Vec<f32>> = names.iter().map(|n| channel(n)).collect::<Option<_>>()?;
-        let data = (0..w * h).map(|i| [cs[0][i], cs[1][i], cs[2][i]]).collect();
-        Some(Image { width: w as u32, height: h as u32, data })
+        let cs: Vec<&[f32]> = names.iter().map(|n| c.get(n)).collect::<Option<_>>()?;
+        let data = (0..w as usize * h as usize).map(|i| [cs[0][i], cs[1][i], cs[2][i]]).collect();
+        Some(Image { width: w, height: h, data })
     };
     let rgb = three(&["R", "G", "B"]).ok_or_else(|| Error::parse(path, "the EXR has no R, G, B channels"))?;
     Ok(ExrLayers {
         rgb,
-        depth: channel("Z"),
+        depth: c.get("Z").map(<[f32]>::to_vec),
         position: three(Layer::Position.channel_names()),
         normal: three(Layer::Normal.channel_names()),
         variance: three(Layer::Variance.channel_names()),
