@@ -581,6 +581,7 @@ pub fn occluded_brute_force(scene: &Scene, ray: &Ray) -> bool {
 
 /// Hit point by barycentric interpolation and its absolute error bound per axis
 /// (pbrt-v4 §6.8.5: |error| ≤ γ₇·Σ|bᵢ·pᵢ|).
+#[inline]
 pub fn surface_point(p0: Vec3, p1: Vec3, p2: Vec3, u: f32, v: f32) -> (Vec3, Vec3) {
     let b0 = 1.0 - u - v;
     let p = b0 * p0 + u * p1 + v * p2;
@@ -589,6 +590,7 @@ pub fn surface_point(p0: Vec3, p1: Vec3, p2: Vec3, u: f32, v: f32) -> (Vec3, Vec
 }
 
 /// The next representable f32 towards +∞ (pbrt-v4 `NextFloatUp`).
+#[inline]
 pub fn next_float_up(x: f32) -> f32 {
     if x.is_infinite() && x > 0.0 {
         return x;
@@ -600,6 +602,7 @@ pub fn next_float_up(x: f32) -> f32 {
 }
 
 /// The next representable f32 towards −∞ (pbrt-v4 `NextFloatDown`).
+#[inline]
 pub fn next_float_down(x: f32) -> f32 {
     if x.is_infinite() && x < 0.0 {
         return x;
@@ -615,6 +618,7 @@ pub fn next_float_down(x: f32) -> f32 {
 /// to, by the projection of the error box onto the normal, then round each coordinate away
 /// from `p` so the offset survives rounding (pbrt-v4 §6.8.6, `OffsetRayOrigin`). The offset is
 /// proportional to the coordinates' magnitudes, so it works at every scene scale.
+#[inline]
 pub fn offset_ray_origin(p: Vec3, p_error: Vec3, n: Vec3, w: Vec3) -> Vec3 {
     let d = n.abs().dot(p_error);
     let mut offset = d * n;
@@ -635,6 +639,7 @@ pub fn offset_ray_origin(p: Vec3, p_error: Vec3, n: Vec3, w: Vec3) -> Vec3 {
 /// A ray from surface point `p` towards the surface point `p_to` (with its own error bound and
 /// normal), stopping just short of it: both ends are offset, `dir = to − from`, `tmax = 1 − 1e-4`
 /// (pbrt-v4 `SpawnRayTo` with `ShadowEpsilon`).
+#[inline]
 pub fn spawn_ray_to(p: Vec3, p_error: Vec3, n: Vec3, p_to: Vec3, p_to_error: Vec3, n_to: Vec3) -> Ray {
     let from = offset_ray_origin(p, p_error, n, p_to - p);
     let to = offset_ray_origin(p_to, p_to_error, n_to, from - p_to);

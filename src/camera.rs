@@ -58,6 +58,86 @@ pub struct PupilCamera {
     exit_pupil: DVec3,
     exit_pupil_radius_mm: f64,
     irradiance_norm: f64,
+    fast: FastMaps,
+}
+
+/// Per-camera affine maps that [`PupilCamera::generate_ray`] evaluates instead of the per-ray
+/// 4×4 collineation and pose algebra. Every map below is affine in its inputs, so it is fixed by
+/// its value at the origin and its two partial derivatives:
+/// - (col, row) → the homogeneous conjugate point X, already in world space (a 4-vector:
+///   world_from_camera applied to homogeneous points keeps `w`);
+/// - (col, row) → the sensor point x̂ in {C} (for the radiometric weight);
+/// - (dx, dy) on the unit disk → the entrance-pupil point e (world) and exit-pupil point ê ({C}).
+/// The direction is the line e–X as in [`PupilCamera::ray_in_camera`]; it is oriented with the
+/// lens axis mapped by the inverse-transpose of world_from_camera's linear part, which gives the
+/// same sign as the camera-frame test for any invertible affine `world_from_camera`.
+#[derive(Clone, Debug)]
+struct FastMaps {
+    x0: DVec4,
+    x_col: DVec4,
+    x_row: DVec4,
+    xh0: DVec3,
+    xh_col: DVec3,
+    xh_row: DVec3,
+    e0: DVec3,
+    e_dx: DVec3,
+    e_dy: DVec3,
+    eh0: DVec3,
+    eh_dx: DVec3,
+    eh_dy: DVec3,
+    /// Lens axis for the orientation test, in world space (inverse-transpose mapped).
+    axis_world: DVec3,
+    /// Lens axis and sensor normal in {C} (weights).
+    axis: DVec3,
+    sensor_normal: DVec3,
+}
+
+impl FastMaps {
+    fn new(
+        lens: &PupilLens,
+        lens_pose: &LensPose,
+        sensor: &SensorPose,
+        grid: &SensorGrid,
+        world_from_camera: &DMat4,
+        object_from_image: &DMat4,
+        entrance_pupil: DVec3,
+        exit_pupil: DVec3,
+        a: f64,
+    ) -> FastMaps {
+        let r = lens_pose.rotation.0;
+        let xh_at = |col: f64, row: f64| {
+            let s = grid.sensor_from_pixel(col, row);
+            sensor.camera_from_sensor(s.x, s.y)
+        };
+        let x_at = |col: f64, row: f64| *world_from_camera * (*object_from_image * xh_at(col, row).extend(1.0));
+        let (xh0, x0) = (xh_at(0.0, 0.0), x_at(0.0, 0.0));
+        let e_at = |dx: f64, dy: f64| {
+            let off = r * (DVec3::new(dx, dy, 0.0) * a);
+            (world_from_camera.transform_point3(entrance_pupil + off / lens.pupil_magnification), exit_pupil + off)
+        };
+        let (e0, eh0) = e_at(0.0, 0.0);
+        let (ex, ehx) = e_at(1.0, 0.0);
+        let (ey, ehy) = e_at(0.0, 1.0);
+        let lin = glam::DMat3::from_mat4(*world_from_camera);
+        let axis_world = lin.inverse().transpose() * r.z_axis;
+        FastMaps {
+            x0,
+            x_col: x_at(1.0, 0.0) - x0,
+            x_row: x_at(0.0, 1.0) - x0,
+            xh0,
+            xh_col: xh_at(1.0, 0.0) - xh0,
+            xh_row: xh_at(0.0, 1.0) - xh0,
+            e0,
+            e_dx: ex - e0,
+            e_dy: ey - e0,
+            eh0,
+            eh_dx: ehx - eh0,
+            eh_dy: ehy - eh0,
+            axis_world,
+            axis: r.z_axis,
+            sensor_normal: sensor.normal(),
+        }
+    }
 }
 
 impl PupilCamera {
@@ -82,8 +162,11 @@ impl PupilCamera {
         }
         // Weight = A cos cos / r² × (a² + û²)/(π a²) = (a² + û²) cos cos / r² (also the pinhole limit).
         let irradiance_norm = a * a + uh * uh;
+        let object_from_image = inverse_collineation(&lens, &lens_pose);
+        let fast = FastMaps::new(&lens, &lens_pose, &sensor, &grid, &world_from_camera, &object_from_image, entrance_pupil, exit_pupil, a);
         Ok(PupilCamera {
-            object_from_image: inverse_collineation(&lens, &lens_pose),
+            object_from_image,
+            fast,
             lens,
             lens_pose,
             sensor,
@@ -99,12 +182,45 @@ impl PupilCamera {
 
     /// The camera ray for continuous pixel position (col, row) and a pupil sample in [0, 1)².
     /// `None` when the ray cannot leave the lens into the scene (vignetted / degenerate).
+    ///
+    /// Same ray and weight as [`ray_in_camera`](Self::ray_in_camera) mapped to world space, but
+    /// evaluated through per-camera affine maps (see `FastMaps`): the fields of the camera are
+    /// read at construction, so build a new camera after changing them.
+    #[inline]
     pub fn generate_ray(&self, col: f64, row: f64, pupil_u: f64, pupil_v: f64) -> Option<CameraRay> {
-        let s = self.grid.sensor_from_pixel(col, row);
-        let (origin, direction, weight) = self.ray_in_camera(s.x, s.y, pupil_u, pupil_v)?;
-        let o = self.world_from_camera.transform_point3(origin);
-        let d = self.world_from_camera.transform_vector3(direction).normalize();
-        (o.is_finite() && d.is_finite()).then_some(CameraRay { origin: o, direction: d, weight })
+        let f = &self.fast;
+        let (dx, dy) = concentric_disk_fast(pupil_u, pupil_v);
+        let x = f.x0 + f.x_col * col + f.x_row * row;
+        let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
+        let mut d = x.truncate() - x.w * e;
+        let along = d.dot(f.axis_world);
+        if !(along.abs() > 1e-300) || !d.is_finite() {
+            return None;
+        }
+        if along > 0.0 {
+            d = -d;
+        }
+        let d = d.normalize();
+        let weight = match self.radiometry {
+            Radiometry::Radiance => 1.0,
+            Radiometry::Irradiance => {
+                let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
+                let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
+                let v = xh - e_hat;
+                let r2 = v.length_squared();
+                if !(r2 > 0.0) {
+                    return None;
+                }
+                let inv_r = 1.0 / r2.sqrt();
+                let cos_s = v.dot(f.sensor_normal).abs() * inv_r;
+                let cos_p = v.dot(f.axis) * inv_r;
+                if cos_p <= 0.0 {
+                    return None;
+                }
+                self.irradiance_norm * cos_s * cos_p / r2
+            }
+        };
+        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight })
     }
 
     /// As [`generate_ray`](Self::generate_ray) but for an {I} point (mm), in {C}.
@@ -157,15 +273,113 @@ impl PupilCamera {
 
 /// Shirley–Chiu concentric map of [0, 1)² onto the unit disk.
 pub fn concentric_disk(u: f64, v: f64) -> (f64, f64) {
+    concentric_disk_fast(u, v)
+}
+
+/// The concentric map with the angle reduced to |x| ≤ π/4, where the polynomial below is exact
+/// to f64 rounding.
+#[inline]
+fn concentric_disk_fast(u: f64, v: f64) -> (f64, f64) {
     let a = 2.0 * u - 1.0;
     let b = 2.0 * v - 1.0;
     if a == 0.0 && b == 0.0 {
         return (0.0, 0.0);
     }
-    let (r, phi) = if a.abs() > b.abs() {
-        (a, std::f64::consts::FRAC_PI_4 * (b / a))
+    if a.abs() > b.abs() {
+        let (s, c) = sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (b / a));
+        (a * c, a * s)
     } else {
-        (b, std::f64::consts::FRAC_PI_2 - std::f64::consts::FRAC_PI_4 * (a / b))
-    };
-    (r * phi.cos(), r * phi.sin())
+        // cos(π/2 − x) = sin x, sin(π/2 − x) = cos x.
+        let (s, c) = sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (a / b));
+        (b * s, b * c)
+    }
+}
+
+/// (sin x, cos x) for |x| ≤ π/4 (all [`concentric_disk_fast`] needs) by Taylor polynomials
+/// through x¹⁵ and x¹⁶: the first omitted terms, x¹⁷/17! ≤ 4.6e-17 and x¹⁸/18! ≤ 2.0e-18 at
+/// π/4, are below half an ulp of the results. Evaluated in powers x², x⁴, x⁸ (Estrin's scheme)
+/// for a short dependency chain; libm's sincos was a sizeable part of the per-ray camera cost.
+/// (Plain multiply-add: `mul_add` without a guaranteed FMA unit is a libm call.)
+#[inline]
+fn sin_cos_quarter(x: f64) -> (f64, f64) {
+    // 1/n! with alternating signs.
+    const S1: f64 = -1.0 / 6.0;
+    const S2: f64 = 1.0 / 120.0;
+    const S3: f64 = -1.0 / 5040.0;
+    const S4: f64 = 1.0 / 362_880.0;
+    const S5: f64 = -1.0 / 39_916_800.0;
+    const S6: f64 = 1.0 / 6_227_020_800.0;
+    const S7: f64 = -1.0 / 1_307_674_368_000.0;
+    const C1: f64 = -1.0 / 2.0;
+    const C2: f64 = 1.0 / 24.0;
+    const C3: f64 = -1.0 / 720.0;
+    const C4: f64 = 1.0 / 40_320.0;
+    const C5: f64 = -1.0 / 3_628_800.0;
+    const C6: f64 = 1.0 / 479_001_600.0;
+    const C7: f64 = -1.0 / 87_178_291_200.0;
+    const C8: f64 = 1.0 / 20_922_789_888_000.0;
+    let x2 = x * x;
+    let x4 = x2 * x2;
+    let x8 = x4 * x4;
+    let s = (1.0 + S1 * x2) + x4 * (S2 + S3 * x2) + x8 * ((S4 + S5 * x2) + x4 * (S6 + S7 * x2));
+    let c = (1.0 + C1 * x2) + x4 * (C2 + C3 * x2) + x8 * ((C4 + C5 * x2) + x4 * (C6 + C7 * x2) + x8 * C8);
+    (s * x, c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optics::Rotation;
+
+    /// The polynomial agrees with libm's sin/cos to a few ulp over the reduced range.
+    #[test]
+    fn sin_cos_polynomial_matches_libm() {
+        let n = 10_000;
+        for i in 0..=n {
+            let x = std::f64::consts::FRAC_PI_4 * (2.0 * i as f64 / n as f64 - 1.0);
+            let (s, c) = sin_cos_quarter(x);
+            assert!((s - x.sin()).abs() <= 4.0 * f64::EPSILON * x.sin().abs().max(1e-300), "sin({x})");
+            assert!((c - x.cos()).abs() <= 4.0 * f64::EPSILON, "cos({x})");
+        }
+    }
+
+    /// The per-camera affine maps give the rays of the per-ray collineation path
+    /// (`ray_in_camera` + the world transform) for a tilted m_p = 2 lens, a tilted sensor and a
+    /// rotated, translated camera. Tolerance 1e-9 relative: both are f64 evaluations of the same
+    /// formulas in a different order.
+    #[test]
+    fn affine_fast_path_matches_per_ray_collineation() {
+        let mut lens = PupilLens::default();
+        lens.pupil_magnification = 2.0;
+        lens.entrance_pupil_mm = 5.0;
+        let pose = LensPose { rotation: Rotation::from_tilts_deg(8.0, -3.0).unwrap() };
+        let sensor = SensorPose::new(lens.exit_pupil_mm + 24.6, Rotation::from_tilts_deg(5.0, 2.0).unwrap()).unwrap();
+        let grid = SensorGrid::new(0.05, 64, 48).unwrap();
+        let world = DMat4::from_rotation_translation(glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1), DVec3::new(10.0, -20.0, 300.0));
+        for radiometry in [Radiometry::Irradiance, Radiometry::Radiance] {
+            let cam = PupilCamera::new(lens, pose, sensor, grid.clone(), radiometry, world).unwrap();
+            let mut checked = 0;
+            for k in 0..2000u32 {
+                let f = |m: u32| ((k.wrapping_mul(2_654_435_761).wrapping_add(m * 40_503)) % 10_007) as f64 / 10_007.0;
+                let (col, row) = (64.0 * f(1), 48.0 * f(2));
+                let (pu, pv) = (f(3), f(4));
+                let fast = cam.generate_ray(col, row, pu, pv);
+                let s = grid.sensor_from_pixel(col, row);
+                let slow = cam.ray_in_camera(s.x, s.y, pu, pv).map(|(o, d, w)| {
+                    (world.transform_point3(o), world.transform_vector3(d).normalize(), w)
+                });
+                match (fast, slow) {
+                    (Some(a), Some((o, d, w))) => {
+                        assert!((a.origin - o).length() <= 1e-9 * o.length().max(1.0), "origin {a:?} vs {o:?}");
+                        assert!((a.direction - d).length() <= 1e-9, "direction {a:?} vs {d:?}");
+                        assert!((a.weight - w).abs() <= 1e-9 * w.abs().max(1e-12), "weight {a:?} vs {w}");
+                        checked += 1;
+                    }
+                    (None, None) => {}
+                    (a, b) => panic!("fast {a:?} vs slow {b:?}"),
+                }
+            }
+            assert!(checked > 1500, "only {checked} rays compared");
+        }
+    }
 }

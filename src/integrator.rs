@@ -48,6 +48,10 @@ pub struct Integrator<'a> {
     accel: &'a Accel,
     settings: IntegratorSettings,
     lights: LightSampler,
+    /// Whether a BSDF-sampled ray can pick up any light at all (an emissive material or a
+    /// non-black environment). Without, the BSDF ray at the last vertex is skipped: it could
+    /// only add zero.
+    any_emission: bool,
 }
 
 /// Geometry and shading frame at a hit.
@@ -97,17 +101,29 @@ fn basis(n: Vec3) -> (Vec3, Vec3) {
     (Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x), Vec3::new(b, sign + n.y * n.y * a, -n.y))
 }
 
+/// (sin x, cos x) for |x| ≤ π/4 by Taylor polynomials through x⁹ and x¹⁰: the first omitted
+/// terms, x¹¹/11! ≤ 1.8e-9 and x¹²/12! ≤ 1.1e-10, are far below f32 rounding (6e-8). Cheaper
+/// than libm's sincosf in the per-bounce direction sampling.
+#[inline]
+fn sin_cos_quarter(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = x * (1.0 + x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0)))));
+    let c = 1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40_320.0 + x2 * (-1.0 / 3_628_800.0)))));
+    (s, c)
+}
+
 /// Cosine-weighted direction about unit `n` (Malley's method with the concentric disk map).
 fn cosine_hemisphere(n: Vec3, u: (f32, f32)) -> Vec3 {
     let (ox, oy) = (2.0 * u.0 - 1.0, 2.0 * u.1 - 1.0);
     let (dx, dy) = if ox == 0.0 && oy == 0.0 {
         (0.0, 0.0)
     } else if ox.abs() > oy.abs() {
-        let th = PI / 4.0 * (oy / ox);
-        (ox * th.cos(), ox * th.sin())
+        let (s, c) = sin_cos_quarter(PI / 4.0 * (oy / ox));
+        (ox * c, ox * s)
     } else {
-        let th = PI / 2.0 - PI / 4.0 * (ox / oy);
-        (oy * th.cos(), oy * th.sin())
+        // θ = π/2 − x: cos θ = sin x, sin θ = cos x.
+        let (s, c) = sin_cos_quarter(PI / 4.0 * (ox / oy));
+        (oy * s, oy * c)
     };
     let z = (1.0 - dx * dx - dy * dy).max(0.0).sqrt();
     let (t, b) = basis(n);
@@ -123,7 +139,8 @@ fn add_scaled(acc: &mut [f32; 3], beta: [f32; 3], c: [f32; 3], w: f32) {
 impl<'a> Integrator<'a> {
     /// Builds the light distribution once.
     pub fn new(scene: &'a Scene, accel: &'a Accel, settings: IntegratorSettings) -> Integrator<'a> {
-        Integrator { scene, accel, settings, lights: LightSampler::new(scene) }
+        let any_emission = scene.environment != [0.0; 3] || scene.materials.iter().any(|m| m.is_emissive());
+        Integrator { scene, accel, settings, lights: LightSampler::new(scene), any_emission }
     }
 
     pub fn settings(&self) -> IntegratorSettings {
@@ -134,6 +151,7 @@ impl<'a> Integrator<'a> {
         &self.lights
     }
 
+    #[inline]
     fn surface(&self, ray: &Ray, hit: &Hit) -> Option<SurfaceHit> {
         let s = self.scene;
         let t = s.triangles.get(hit.triangle as usize)?;
@@ -207,11 +225,21 @@ impl<'a> Integrator<'a> {
                 }
             }
 
-            // Fixed dimension order per bounce.
-            let u_select = next_f32(sampler);
-            let u_light = next_2f32(sampler);
-            let u_bsdf = next_2f32(sampler);
-            let u_rr = next_f32(sampler);
+            // Fixed dimension order per bounce (light choice 1, light point 2, BSDF 2,
+            // roulette 1); a dimension that this bounce does not use is skipped, not drawn,
+            // so every other dimension keeps its value.
+            let u_select = if self.lights.len() > 1 {
+                next_f32(sampler)
+            } else {
+                sampler.skip(1);
+                0.5
+            };
+            let u_light = if self.lights.uses_point_sample(u_select) {
+                next_2f32(sampler)
+            } else {
+                sampler.skip(2);
+                (0.5, 0.5)
+            };
 
             // Next-event estimation.
             if let Some(ls) = self.lights.sample(scene, si.p, si.p_error, si.n_geo, u_select, u_light) {
@@ -225,7 +253,19 @@ impl<'a> Integrator<'a> {
                 }
             }
 
+            // The last vertex's BSDF ray only matters for the emission it may find.
+            if depth >= self.settings.max_depth && !self.any_emission {
+                break;
+            }
+
             // BSDF sampling (cosine-weighted): f·cos/p = albedo.
+            let u_bsdf = next_2f32(sampler);
+            let u_rr = if depth >= self.settings.russian_roulette_depth {
+                next_f32(sampler)
+            } else {
+                sampler.skip(1);
+                0.0
+            };
             let wi = cosine_hemisphere(si.n_shade, u_bsdf);
             let cos_s = si.n_shade.dot(wi);
             if !(si.n_geo.dot(wi) > 0.0 && cos_s > 0.0) {
@@ -258,5 +298,21 @@ impl<'a> Integrator<'a> {
             out.depth_mm = f32::INFINITY;
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The polynomial agrees with libm's sinf/cosf to a few f32 ulp on the reduced range.
+    #[test]
+    fn sin_cos_polynomial_matches_libm() {
+        for i in 0..=10_000 {
+            let x = PI / 4.0 * (i as f32 / 5000.0 - 1.0);
+            let (s, c) = sin_cos_quarter(x);
+            assert!((s - x.sin()).abs() <= 4.0 * f32::EPSILON * x.sin().abs().max(1e-30), "sin({x})");
+            assert!((c - x.cos()).abs() <= 4.0 * f32::EPSILON, "cos({x})");
+        }
     }
 }

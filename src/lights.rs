@@ -242,6 +242,15 @@ impl LightSampler {
         if p > 0.0 { Some((i, p)) } else { None }
     }
 
+    /// Whether [`sample`](Self::sample) with this `u_select` uses its 2-D point sample `u`
+    /// (false for delta lights and when nothing is selected), so a caller may skip drawing it.
+    pub fn uses_point_sample(&self, u_select: f32) -> bool {
+        match self.select(u_select) {
+            Some((i, _)) => !matches!(self.entries[i], LightRef::Punctual(_)),
+            None => false,
+        }
+    }
+
     /// Density (selection × solid angle) with which `sample` would produce the direction from
     /// `from` to point `p_light` on emissive triangle `tri` (`n_light` its unit geometric
     /// normal). Zero when the triangle is not a light.

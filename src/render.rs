@@ -177,8 +177,9 @@ where
                 let mut vig = 0u64;
                 for (col, px) in pixels.iter_mut().enumerate() {
                     let pixel_index = row as u64 * w as u64 + col as u64;
+                    let mut sampler = PixelSampler::new(opts.sampler, pixel_index, s0 as u64, opts.seed);
                     for s in s0..s1 {
-                        let mut sampler = PixelSampler::new(opts.sampler, pixel_index, s as u64, opts.seed);
+                        sampler.start_sample(s as u64);
                         let (jx, jy) = sampler.next_2d();
                         let (pu, pv) = sampler.next_2d();
                         match camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv) {

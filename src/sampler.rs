@@ -204,8 +204,54 @@ const TWO_POW_M53: f64 = 1.0 / (1u64 << 53) as f64;
 const TWO_POW_M32: f64 = 1.0 / (1u64 << 32) as f64;
 const TWO_POW_M21: f64 = 1.0 / (1u64 << 21) as f64;
 
+/// Byte tables of the bit-reversed Sobol' generator matrices: `t[dim][k][b]` is the XOR of the
+/// reversed direction numbers selected by byte `b` at bit position `8k` of the index. One point
+/// then costs four table loads instead of 32 masked XORs, and, being already bit-reversed, feeds
+/// the Laine–Karras permutation without the first `reverse_bits` of [`owen_scramble`]. The values
+/// are exactly those of [`sobol_u32`] (reversed).
+struct SobolTables {
+    t: Vec<[[u32; 256]; 4]>,
+}
+
+fn sobol_tables() -> &'static SobolTables {
+    static TABLES: std::sync::OnceLock<SobolTables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        let t = DIRECTIONS
+            .iter()
+            .map(|v| {
+                let mut tab = [[0u32; 256]; 4];
+                for (k, tk) in tab.iter_mut().enumerate() {
+                    for (b, e) in tk.iter_mut().enumerate() {
+                        let mut x = 0u32;
+                        for bit in 0..8 {
+                            if (b >> bit) & 1 == 1 {
+                                x ^= v[8 * k + bit].reverse_bits();
+                            }
+                        }
+                        *e = x;
+                    }
+                }
+                tab
+            })
+            .collect();
+        SobolTables { t }
+    })
+}
+
+impl SobolTables {
+    /// `sobol_u32(index, dim).reverse_bits()`.
+    #[inline(always)]
+    fn reversed(&self, index: u32, dim: usize) -> u32 {
+        let t = &self.t[dim];
+        t[0][(index & 0xff) as usize]
+            ^ t[1][((index >> 8) & 0xff) as usize]
+            ^ t[2][((index >> 16) & 0xff) as usize]
+            ^ t[3][(index >> 24) as usize]
+    }
+}
+
 /// The random-number source for one camera sample.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct PixelSampler {
     kind: SamplerKind,
     pixel: u64,
@@ -216,13 +262,53 @@ pub struct PixelSampler {
     pixel_hash: u64,
     /// The shuffled Sobol' index (valid when `index < 2^32`).
     sobol_index: u32,
+    tables: &'static SobolTables,
+}
+
+impl std::fmt::Debug for PixelSampler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PixelSampler")
+            .field("kind", &self.kind)
+            .field("pixel", &self.pixel)
+            .field("index", &self.index)
+            .field("seed", &self.seed)
+            .field("dim", &self.dim)
+            .finish()
+    }
 }
 
 impl PixelSampler {
+    #[inline]
     pub fn new(kind: SamplerKind, pixel_index: u64, sample_index: u64, seed: u64) -> Self {
         let pixel_hash = hash4(seed, pixel_index, 0x5eed, 0);
         let sobol_index = owen_scramble(sample_index as u32, (pixel_hash >> 32) as u32);
-        PixelSampler { kind, pixel: pixel_index, index: sample_index, seed, dim: 0, pixel_hash, sobol_index }
+        PixelSampler {
+            kind,
+            pixel: pixel_index,
+            index: sample_index,
+            seed,
+            dim: 0,
+            pixel_hash,
+            sobol_index,
+            tables: sobol_tables(),
+        }
+    }
+
+    /// Re-seed this sampler for another sample index of the same pixel and seed: the same
+    /// state as `PixelSampler::new(kind, pixel, sample_index, seed)`, without re-hashing the
+    /// pixel (the render driver reuses one sampler per pixel).
+    #[inline]
+    pub fn start_sample(&mut self, sample_index: u64) {
+        self.index = sample_index;
+        self.dim = 0;
+        self.sobol_index = owen_scramble(sample_index as u32, (self.pixel_hash >> 32) as u32);
+    }
+
+    /// Advance past `n` dimensions without computing them (a caller that does not need a
+    /// dimension of its fixed layout skips it, so later dimensions keep their values).
+    #[inline]
+    pub fn skip(&mut self, n: u32) {
+        self.dim = self.dim.wrapping_add(n);
     }
 
     pub fn kind(&self) -> SamplerKind {
@@ -241,6 +327,7 @@ impl PixelSampler {
     }
 
     /// Next dimension in [0, 1).
+    #[inline]
     pub fn next_1d(&mut self) -> f64 {
         let dim = self.dim;
         self.dim = self.dim.wrapping_add(1);
@@ -251,7 +338,8 @@ impl PixelSampler {
                     return self.independent(dim);
                 }
                 let h = mix64(self.pixel_hash ^ (dim as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-                let x = owen_scramble(sobol_u32(self.sobol_index, dim as usize), h as u32);
+                // owen_scramble(sobol_u32(..)) with the first reversal folded into the table.
+                let x = laine_karras(self.tables.reversed(self.sobol_index, dim as usize), h as u32).reverse_bits();
                 // 21 hashed low bits below the 32 scrambled ones; (x + r) < 2^32 exactly, so < 1.
                 // They only dither below 2^-32, so the scramble seed's unused high bits suffice.
                 let low = h >> 43;
@@ -260,8 +348,55 @@ impl PixelSampler {
         }
     }
 
+    #[inline]
     pub fn next_2d(&mut self) -> (f64, f64) {
         let a = self.next_1d();
         (a, self.next_1d())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The table path equals the definition: owen_scramble(sobol_u32(shuffled index, dim)).
+    #[test]
+    fn table_path_equals_direct_sobol_and_scramble() {
+        for pixel in [0u64, 1, 77, 123_456] {
+            for index in [0u64, 1, 2, 3, 31, 1000, 65_535, 4_000_000_000] {
+                let mut s = PixelSampler::new(SamplerKind::Sobol, pixel, index, 3);
+                let ph = hash4(3, pixel, 0x5eed, 0);
+                let si = owen_scramble(index as u32, (ph >> 32) as u32);
+                for dim in 0..SOBOL_DIMENSIONS as u64 {
+                    let h = mix64(ph ^ (dim + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                    let x = owen_scramble(sobol_u32(si, dim as usize), h as u32);
+                    let want = (x as f64 + (h >> 43) as f64 * TWO_POW_M21) * TWO_POW_M32;
+                    assert_eq!(s.next_1d().to_bits(), want.to_bits(), "pixel {pixel} index {index} dim {dim}");
+                }
+            }
+        }
+    }
+
+    /// `start_sample` reproduces `new`, and `skip` leaves later dimensions unchanged.
+    #[test]
+    fn start_sample_and_skip_match_fresh_samplers() {
+        for kind in [SamplerKind::Sobol, SamplerKind::Independent] {
+            let mut reused = PixelSampler::new(kind, 42, 0, 9);
+            for index in [5u64, 0, 17, 1 << 33] {
+                reused.start_sample(index);
+                let mut fresh = PixelSampler::new(kind, 42, index, 9);
+                let mut skipping = PixelSampler::new(kind, 42, index, 9);
+                for dim in 0..80u32 {
+                    let a = reused.next_1d();
+                    let b = fresh.next_1d();
+                    assert_eq!(a.to_bits(), b.to_bits());
+                    if dim % 3 == 1 {
+                        skipping.skip(1);
+                    } else {
+                        assert_eq!(skipping.next_1d().to_bits(), b.to_bits());
+                    }
+                }
+            }
+        }
     }
 }
