@@ -19,9 +19,13 @@ def log(*a):
 
 
 def pick_variant(requested="auto"):
-    """Set and return a Mitsuba variant. 'auto' tries llvm_ad_rgb (needs a working LLVM: a test
+    """Set and return a Mitsuba variant. 'auto' uses $TILTLENS_MITSUBA_VARIANT when set (e.g.
+    scalar_rgb, to test the fallback), else tries llvm_ad_rgb (needs a working LLVM: a test
     render compiles a kernel) and falls back to scalar_rgb."""
     import mitsuba as mi
+
+    if requested == "auto" and os.environ.get("TILTLENS_MITSUBA_VARIANT"):
+        requested = os.environ["TILTLENS_MITSUBA_VARIANT"]
 
     if requested not in ("auto", "llvm_ad_rgb", "scalar_rgb"):
         raise SystemExit(f"unknown variant {requested!r} (auto | llvm_ad_rgb | scalar_rgb)")

@@ -3,7 +3,7 @@
 
     $(bash reference/setup_venv.sh) reference/crosscheck.py SCENE.toml [--tiltlens BIN]
         [--batches K] [--spp N] [--variant auto|llvm_ad_rgb|scalar_rgb] [--out DIR]
-        [--camera auto|pupil|builtin] [--wrong-camera mp|tilt-sign]
+        [--camera auto|pupil|builtin] [--wrong-camera mp|tilt-sign] [--expect-fail]
 
 1. `tiltlens export-mitsuba SCENE --out DIR/export` writes the loaded scene (src/mitsuba_export.rs);
 2. `tiltlens render SCENE -o DIR/t_k.exr --spp N --seed k --quiet` for k = 0..K−1;
@@ -21,7 +21,12 @@ the pixels pass or the image totals differ by more than 0.5 %; 2 on usage / tool
 `--wrong-camera` deliberately perturbs the Mitsuba camera to show that the test can fail:
 `mp` renders the pupil magnification as 1 (as 2 when the lens has m_p = 1), `tilt-sign` flips the
 tilt (transposes the lens rotation, or the sensor rotation for an untilted lens). Expected to
-exit 1.
+exit 1. `--expect-fail` inverts the verdict (exit 0 when the images DISAGREE, 1 when they pass;
+tool errors still exit 2): reference/crosscheck_scenes.txt uses it with --wrong-camera to prove
+in the test command that the cross-check can fail.
+
+The Mitsuba variant: --variant, else $TILTLENS_MITSUBA_VARIANT, else llvm_ad_rgb when it runs,
+else scalar_rgb (common.pick_variant).
 """
 
 import argparse
@@ -57,10 +62,15 @@ def die(msg):
     sys.exit(2)
 
 
+VERBOSE = bool(os.environ.get("CROSSCHECK_VERBOSE"))
+
+
 def run(cmd):
-    log("+ " + " ".join(cmd))
-    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if VERBOSE:
+        log("+ " + " ".join(cmd))
+    r = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if r.returncode != 0:
+        log("+ " + " ".join(cmd))
         log(r.stdout)
         log(r.stderr)
         die(f"command failed with status {r.returncode}: {' '.join(cmd)}")
@@ -130,8 +140,13 @@ def main(argv=None):
     ap.add_argument("--variant", default="auto")
     ap.add_argument("--out", default=None)
     ap.add_argument("--camera", default="auto", choices=["auto", "pupil", "builtin"])
+    ap.add_argument("--scalar-mitsuba-spp", type=int, default=None,
+                    help="Mitsuba's spp per batch when the variant is scalar_rgb and the camera is the Python plugin "
+                         "(called per sample there, ~50x slower than in llvm_ad_rgb); tiltlens keeps --spp. "
+                         "Welch's test allows the unequal variances.")
     ap.add_argument("--wrong-camera", default=None, choices=["mp", "tilt-sign"])
     ap.add_argument("--alpha", type=float, default=0.01, help="family-wise error rate of the per-pixel tests")
+    ap.add_argument("--expect-fail", action="store_true", help="invert the verdict: exit 0 only when the cross-check fails (for --wrong-camera)")
     args = ap.parse_args(argv)
     if args.batches < 2:
         die(f"--batches must be ≥ 2 (the test needs batch variances)")
@@ -161,9 +176,14 @@ def main(argv=None):
     doc = load_export.read_export(export)
     override = wrong_camera_override(doc["camera"], args.wrong_camera)
     camera = "pupil" if override else args.camera
-    scene = load_export.load(export, spp=args.spp, camera=camera, override=override)
+    uses_plugin = camera == "pupil" or doc["camera"]["kind"] == "pupil"
+    mi_spp = args.spp
+    if variant == "scalar_rgb" and uses_plugin and args.scalar_mitsuba_spp:
+        mi_spp = args.scalar_mitsuba_spp
+        log(f"crosscheck: scalar_rgb with the Python sensor plugin: Mitsuba renders {mi_spp} spp per batch (tiltlens {args.spp})")
+    scene = load_export.load(export, spp=mi_spp, camera=camera, override=override)
     t_mi = time.time()
-    mitsuba_imgs = [load_export.render(scene, spp=args.spp, seed=10007 + k) for k in range(args.batches)]
+    mitsuba_imgs = [load_export.render(scene, spp=mi_spp, seed=10007 + k) for k in range(args.batches)]
     t_mi = time.time() - t_mi
     a, b = np.stack(tiltlens_imgs), np.stack(mitsuba_imgs)
     if a.shape != b.shape:
@@ -174,10 +194,11 @@ def main(argv=None):
     summary = {
         "scene": os.path.abspath(args.scene),
         "variant": variant,
-        "mitsuba_camera": "tiltlens_pupil" if camera == "pupil" or doc["camera"]["kind"] == "pupil" else doc["camera"]["kind"],
+        "mitsuba_camera": "tiltlens_pupil" if uses_plugin else doc["camera"]["kind"],
         "wrong_camera": args.wrong_camera,
         "batches": args.batches,
         "spp_per_batch": args.spp,
+        "mitsuba_spp_per_batch": mi_spp,
         "width": int(a.shape[2]),
         "height": int(a.shape[1]),
         "pass_fraction": r["pass_fraction"],
@@ -188,6 +209,7 @@ def main(argv=None):
         "median_abs_pixel_rel_diff": r["median_abs_pixel_rel_diff"],
         "thresholds": {"pass_fraction": PASS_FRACTION, "abs_mean_rel_diff": MAX_MEAN_REL_DIFF},
         "passed": bool(ok),
+        "expect_fail": bool(args.expect_fail),
         "seconds": {"tiltlens": t_tl, "mitsuba": t_mi, "total": time.time() - t0},
     }
     with open(os.path.join(out, "summary.json"), "w") as f:
@@ -200,7 +222,11 @@ def main(argv=None):
                   + (f"  wrong camera: {args.wrong_camera}" if args.wrong_camera else ""))
     print(f"{stem}: {100 * r['pass_fraction']:.2f}% of {r['pixels']} pixels pass "
           f"(Welch, {args.batches} batches x {args.spp} spp, Šidák α={args.alpha:g}); "
-          f"mean rel diff {100 * r['mean_rel_diff']:+.3f}%; {'PASS' if ok else 'FAIL'}  ({out})")
+          f"mean rel diff {100 * r['mean_rel_diff']:+.3f}%; {'PASS' if ok else 'FAIL'}"
+          + (f" (expected FAIL: {'ok' if not ok else 'NOT OK, the test did not detect the wrong camera'})" if args.expect_fail else "")
+          + f"  [{t_tl:.1f} s tiltlens, {t_mi:.1f} s Mitsuba {variant}]  ({out})", flush=True)
+    if args.expect_fail:
+        return 0 if not ok else 1
     return 0 if ok else 1
 
 

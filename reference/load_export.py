@@ -4,6 +4,11 @@ src/mitsuba_export.rs).
 Mapping (each choice measured or documented in shared/MITSUBA-NOTES.md):
 - one `ply` shape per exported mesh; `face_normals` when the export has no vertex normals (else
   Mitsuba would invent smooth normals); `diffuse` BSDF, inside `twosided` when two_sided;
+- flat triangles inside a mesh with normals: tiltlens gives vertices of primitives without
+  normals the zero normal, meaning "flat: use the geometric normal" (Scene::shading_normal), and
+  the export writes those zeros. Mitsuba would normalise a zero interpolated normal to NaN (the
+  triangle renders black), so a mesh whose triangles have all-zero vertex normals is rendered
+  with `face_normals`, or split into a smooth and a flat PLY when it mixes both (split_flat);
 - textures: the exported linear float32 EXR, times the material factor (done in numpy, float32,
   as tiltlens multiplies), as a `bitmap` with `raw: True`; wrap `repeat`/`mirror`/`clamp`,
   filter `nearest`/`bilinear`. UVs need no flip: Mitsuba's PLY + bitmap lookup puts v = 0 at
@@ -41,6 +46,69 @@ def read_export(export_dir):
     if doc.get("format") != "tiltlens-mitsuba/1":
         raise ValueError(f"{export_dir}/scene.json: format {doc.get('format')!r}, expected 'tiltlens-mitsuba/1'")
     return doc
+
+
+def read_ply(path):
+    """(vertex properties as a dict of float32 arrays, faces (F, 3) int32) of a binary
+    little-endian PLY as the exporter writes it (float vertex properties, uchar/int triangle list)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    props, nv, nf = [], 0, 0
+    for line in data[:end].decode("ascii").splitlines():
+        w = line.split()
+        if w[:2] == ["element", "vertex"]:
+            nv = int(w[2])
+        elif w[:2] == ["element", "face"]:
+            nf = int(w[2])
+        elif w[:2] == ["property", "float"]:
+            props.append(w[2])
+        elif w[:1] == ["format"] and w[1] != "binary_little_endian":
+            raise ValueError(f"{path}: only binary_little_endian PLY is read here")
+        elif w[:2] == ["property", "list"] and w[2:4] != ["uchar", "int"]:
+            raise ValueError(f"{path}: face list must be `uchar int`")
+    verts = np.frombuffer(data, dtype="<f4", count=nv * len(props), offset=end).reshape(nv, len(props))
+    rec = np.frombuffer(data, dtype=np.dtype([("n", "u1"), ("i", "<i4", 3)]), count=nf, offset=end + verts.nbytes)
+    if nf and not np.all(rec["n"] == 3):
+        raise ValueError(f"{path}: only triangles are supported")
+    return {p: verts[:, k].copy() for k, p in enumerate(props)}, rec["i"].astype(np.int32)
+
+
+def write_ply(path, verts, faces):
+    """Write a binary little-endian PLY (inverse of read_ply), compacting unused vertices."""
+    used, inv = np.unique(faces.reshape(-1), return_inverse=True)
+    faces = inv.reshape(-1, 3).astype("<i4")
+    names = list(verts)
+    header = "ply\nformat binary_little_endian 1.0\n" + f"element vertex {used.size}\n"
+    header += "".join(f"property float {n}\n" for n in names)
+    header += f"element face {faces.shape[0]}\nproperty list uchar int vertex_indices\nend_header\n"
+    vdata = np.stack([verts[n][used] for n in names], axis=1).astype("<f4")
+    rec = np.zeros(faces.shape[0], dtype=np.dtype([("n", "u1"), ("i", "<i4", 3)]))
+    rec["n"], rec["i"] = 3, faces
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(vdata.tobytes())
+        f.write(rec.tobytes())
+
+
+def split_flat(export_dir, ply_rel):
+    """[(ply path, face_normals)] reproducing tiltlens's shading of one exported mesh with vertex
+    normals: triangles whose three vertex normals are all zero are flat (see the module docs)."""
+    path = os.path.join(export_dir, ply_rel)
+    verts, faces = read_ply(path)
+    if not all(k in verts for k in ("nx", "ny", "nz")):
+        return [(path, True)]
+    zero = (verts["nx"] == 0) & (verts["ny"] == 0) & (verts["nz"] == 0)
+    flat = zero[faces].all(axis=1)
+    if not flat.any():
+        return [(path, False)]
+    if flat.all():
+        return [(path, True)]
+    stem = os.path.splitext(path)[0]
+    smooth_p, flat_p = stem + ".smooth.ply", stem + ".flat.ply"
+    write_ply(smooth_p, verts, faces[~flat])
+    write_ply(flat_p, {k: v for k, v in verts.items() if k not in ("nx", "ny", "nz")}, faces[flat])
+    return [(smooth_p, False), (flat_p, True)]
 
 
 def _rgb(v):
@@ -115,19 +183,16 @@ def scene_dict(export_dir, spp=None, seed=0, camera="auto", override=None, max_d
         bsdf = {"type": "diffuse", "reflectance": refl}
         if s.get("two_sided", False):
             bsdf = {"type": "twosided", "material": bsdf}
-        shape = {
-            "type": "ply",
-            "filename": os.path.join(export_dir, s["ply"]),
-            "face_normals": not s.get("has_normals", False),
-            "bsdf": bsdf,
-        }
+        parts = split_flat(export_dir, s["ply"]) if s.get("has_normals", False) else [(os.path.join(export_dir, s["ply"]), True)]
         emissive = "emission_texture" in s or any(float(x) > 0 for x in s.get("emission", [0, 0, 0]))
-        if emissive:
-            rad = _texture(export_dir, s["emission_texture"], s["emission"], cache) if "emission_texture" in s else _rgb(s["emission"])
-            shape["emitter"] = {"type": "area", "radiance": rad}
-            if s.get("two_sided", False):
-                warnings.warn(f"{s['ply']}: two-sided emission; Mitsuba's area emitter emits from the front face only")
-        out[f"shape_{i:03}"] = shape
+        if emissive and s.get("two_sided", False):
+            warnings.warn(f"{s['ply']}: two-sided emission; Mitsuba's area emitter emits from the front face only")
+        for j, (ply, face_normals) in enumerate(parts):
+            shape = {"type": "ply", "filename": ply, "face_normals": face_normals, "bsdf": bsdf}
+            if emissive:
+                rad = _texture(export_dir, s["emission_texture"], s["emission"], cache) if "emission_texture" in s else _rgb(s["emission"])
+                shape["emitter"] = {"type": "area", "radiance": rad}
+            out[f"shape_{i:03}_{j}"] = shape
     for i, l in enumerate(doc["lights"]):
         t = l["type"]
         if t == "point":

@@ -17,7 +17,10 @@ code under test):
    derived in numpy as in src/mitsuba_export.rs) by a per-pixel Welch test, and a thinlens with a
    2 % wider field of view does NOT (the test has power);
 7. load_export.py on a hand-written export: image orientation (+x/+y appears top-right) and the
-   texture v convention (v = 0 is the top row), for both the built-in camera and the plugin.
+   texture v convention (v = 0 is the top row), for both the built-in camera and the plugin;
+8. zero vertex normals (tiltlens: "flat, use the geometric normal"): a quad whose left triangle
+   has zero normals and right triangle real ones renders at its albedo on both halves under a
+   white environment (not black, as Mitsuba's NaN normal would give), and split_flat round-trips.
 """
 
 import argparse
@@ -300,6 +303,38 @@ def test_load_export(mi):
               + ", ".join(f"{k}={np.round(q[k], 2).tolist()}" for k in want))
 
 
+def test_zero_normals(mi):
+    import load_export
+
+    with tempfile.TemporaryDirectory() as d:
+        write_mini_export(mi, d, "perspective")
+        # Same quad, now with normals: triangle (0, 3, 2) (left/bottom half) all zero, the other
+        # triangle's vertices 0 and 2 are shared, so give the right half its own vertices.
+        P = [(-100, 100, -1000), (100, 100, -1000), (100, -100, -1000), (-100, -100, -1000)]
+        N = [(0, 0, 0)] * 4 + [(0, 0, 1)] * 3
+        P = P + [P[0], P[2], P[1]]
+        verts = {k: np.array([p[i] for p in P], dtype=np.float32) for i, k in enumerate("xyz")}
+        verts.update({k: np.array([n[i] for n in N], dtype=np.float32) for i, k in enumerate(("nx", "ny", "nz"))})
+        faces = np.array([[0, 3, 2], [4, 5, 6]], dtype=np.int32)
+        load_export.write_ply(os.path.join(d, "meshes/mesh_000.ply"), verts, faces)
+        v2, f2 = load_export.read_ply(os.path.join(d, "meshes/mesh_000.ply"))
+        # (write_ply drops the unused vertex 1, so compare the triangles' corners.)
+        check(f2.shape == faces.shape and all(np.array_equal(v2[k][f2], verts[k][faces]) for k in verts),
+              "read_ply(write_ply(mesh)) returns the same triangles")
+        doc = json.load(open(os.path.join(d, "scene.json")))
+        sh = doc["shapes"][0]
+        sh.update({"has_normals": True, "has_uvs": False, "two_sided": True, "reflectance": [0.5, 0.5, 0.5]})
+        del sh["reflectance_texture"]
+        json.dump(doc, open(os.path.join(d, "scene.json"), "w"))
+        parts = load_export.split_flat(d, sh["ply"])
+        check([fn for _, fn in parts] == [False, True], f"split_flat: one smooth and one flat part ({parts})")
+        img = load_export.render(load_export.load(d, spp=64))
+    # Left-bottom triangle (flat) around pixel (row 24, col 6), right-top (smooth) around (6, 24).
+    lo, hi = img[24, 6], img[6, 24]
+    check(np.abs(lo - 0.5).max() < 0.05 and np.abs(hi - 0.5).max() < 0.05,
+          f"zero-normal (flat) and smooth triangles both show albedo 0.5: {np.round(lo, 3).tolist()}, {np.round(hi, 3).tolist()}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variant", default="auto")
@@ -314,6 +349,7 @@ def main():
     test_geometry(mi, ps)
     test_vs_thinlens(mi, ps)
     test_load_export(mi)
+    test_zero_normals(mi)
     if FAILS:
         print(f"{len(FAILS)} check(s) failed")
         return 1
