@@ -5,6 +5,7 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
+mkdir -p target
 echo "== Rust tests (cargo test) =="
 cargo test --no-fail-fast 2>&1 | tee target/rust-tests.log
 cargo build --release --quiet
