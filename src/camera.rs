@@ -192,32 +192,13 @@ impl PupilCamera {
         let (dx, dy) = concentric_disk_fast(pupil_u, pupil_v);
         let x = f.x0 + f.x_col * col + f.x_row * row;
         let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
-        let mut d = x.truncate() - x.w * e;
-        let along = d.dot(f.axis_world);
-        if !(along.abs() > 1e-300) || !d.is_finite() {
-            return None;
-        }
-        if along > 0.0 {
-            d = -d;
-        }
-        let d = d.normalize();
+        let d = line_into_scene(x, e, f.axis_world)?;
         let weight = match self.radiometry {
             Radiometry::Radiance => 1.0,
             Radiometry::Irradiance => {
                 let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
                 let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
-                let v = xh - e_hat;
-                let r2 = v.length_squared();
-                if !(r2 > 0.0) {
-                    return None;
-                }
-                let inv_r = 1.0 / r2.sqrt();
-                let cos_s = v.dot(f.sensor_normal).abs() * inv_r;
-                let cos_p = v.dot(f.axis) * inv_r;
-                if cos_p <= 0.0 {
-                    return None;
-                }
-                self.irradiance_norm * cos_s * cos_p / r2
+                irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)?
             }
         };
         (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight })
@@ -239,36 +220,40 @@ impl PupilCamera {
         // Conjugate of the sensor point, homogeneous.
         let xo: DVec4 = self.object_from_image * xh.extend(1.0);
         // Direction of the line e–X: X.xyz − w e (valid for w = 0 too), oriented into the scene.
-        let mut d = xo.truncate() - xo.w * e;
-        let along = d.dot(axis);
-        if !(along.abs() > 1e-300) || !d.is_finite() {
-            return None;
-        }
-        if along > 0.0 {
-            d = -d;
-        }
-        let d = d.normalize();
-
+        let d = line_into_scene(xo, e, axis)?;
         let weight = match self.radiometry {
             Radiometry::Radiance => 1.0,
-            Radiometry::Irradiance => {
-                let v = xh - e_hat; // image-side ray from the exit pupil to the sensor
-                let r2 = v.length_squared();
-                if !(r2 > 0.0) {
-                    return None;
-                }
-                let vn = v / r2.sqrt();
-                let cos_s = vn.dot(self.sensor.normal()).abs();
-                let cos_p = vn.dot(axis);
-                // Light must reach the sensor from the exit-pupil side.
-                if cos_p <= 0.0 {
-                    return None;
-                }
-                self.irradiance_norm * cos_s * cos_p / r2
-            }
+            // The image-side ray runs from the exit-pupil point to the sensor point.
+            Radiometry::Irradiance => irradiance_weight(xh - e_hat, self.sensor.normal(), axis, self.irradiance_norm)?,
         };
         (weight.is_finite() && d.is_finite()).then_some((e, d, weight))
     }
+}
+
+/// The unit direction of the line through the pupil point `e` and the homogeneous conjugate
+/// point `x` (`x.xyz − w e`, valid for w = 0 too), oriented into the scene (against `axis`).
+#[inline]
+fn line_into_scene(x: DVec4, e: DVec3, axis: DVec3) -> Option<DVec3> {
+    let d = x.truncate() - x.w * e;
+    let along = d.dot(axis);
+    if !(along.abs() > 1e-300) || !d.is_finite() {
+        return None;
+    }
+    Some(if along > 0.0 { -d } else { d }.normalize())
+}
+
+/// The irradiance weight `norm · cosθ_s · cosθ_p / r²` of the image-side ray `v` (exit-pupil
+/// point → sensor point); `None` when light cannot reach the sensor from the exit-pupil side.
+#[inline]
+fn irradiance_weight(v: DVec3, sensor_normal: DVec3, axis: DVec3, norm: f64) -> Option<f64> {
+    let r2 = v.length_squared();
+    if !(r2 > 0.0) {
+        return None;
+    }
+    let inv_r = 1.0 / r2.sqrt();
+    let cos_s = v.dot(sensor_normal).abs() * inv_r;
+    let cos_p = v.dot(axis) * inv_r;
+    (cos_p > 0.0).then(|| norm * cos_s * cos_p / r2)
 }
 
 /// Shirley–Chiu concentric map of [0, 1)² onto the unit disk.
