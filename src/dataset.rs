@@ -16,11 +16,15 @@ use std::path::Path;
 
 /// File name of the manifest inside a dataset directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
-/// Bumped whenever a manifest field changes meaning.
-pub const MANIFEST_FORMAT_VERSION: u32 = 1;
-/// Value written to ground-truth channels where the chief ray hits nothing (finite on purpose:
-/// no ∞/NaN in the files, so naive averaging or plotting cannot be poisoned).
-pub const GROUND_TRUTH_MISS: f32 = -1.0;
+/// Bumped whenever a manifest field changes meaning (2: per-image fingerprints; depth misses +∞
+/// in ground truth as in the frames).
+pub const MANIFEST_FORMAT_VERSION: u32 = 2;
+/// Depth (every `Z` channel of a dataset: frames, pinhole reference, ground truth) where nothing
+/// is hit: +∞, the OpenEXR convention for Z, so `np.isfinite(Z)` is the hit mask everywhere.
+pub const DEPTH_MISS: f32 = f32::INFINITY;
+/// Circle of confusion where the chief ray hits nothing (no surface, no blur): −1, finite so a
+/// CoC histogram or mean over a frame shows the misses instead of being poisoned by them.
+pub const COC_MISS: f32 = -1.0;
 /// Ground-truth EXR channel names.
 pub const GT_DEPTH_CHANNEL: &str = "Z";
 pub const GT_COC_CHANNEL: &str = "coc_px";
@@ -166,6 +170,10 @@ pub struct FrameEntry {
     pub spp: Option<u32>,
     pub estimated_relative_error: Option<f64>,
     pub render_time_s: Option<f64>,
+    /// What the frame was rendered from (`crate::fingerprint`), as read from its sidecar; a
+    /// complete frame's fingerprint always equals the one this manifest's settings give.
+    #[serde(default)]
+    pub fingerprint: Option<crate::fingerprint::ImageFingerprint>,
     pub homography: HomographyEntry,
 }
 
@@ -202,8 +210,10 @@ pub struct HomographyEntry {
 pub struct GroundTruthInfo {
     /// EXR channel names in each ground-truth file.
     pub channels: Vec<String>,
-    /// Value written where the chief ray hits nothing.
-    pub miss_value: f32,
+    /// What the depth channel holds where the chief ray hits nothing: `"+inf"` (JSON has no ∞).
+    pub depth_miss_value: String,
+    /// What the CoC channel holds there ([`COC_MISS`]).
+    pub coc_miss_value: f32,
     pub description: String,
 }
 

@@ -32,6 +32,10 @@ pub enum Error {
     #[error("{}: unsupported: {message}", .path.display())]
     Unsupported { path: PathBuf, message: String },
 
+    /// A dataset directory whose contents disagree with the run that would extend it.
+    #[error("{}: {message}", .dir.display())]
+    DatasetMismatch { dir: PathBuf, message: String },
+
     /// A numerical solver failed to converge or bracket a root.
     #[error("solver failed: {0}")]
     Solver(String),

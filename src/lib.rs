@@ -55,4 +55,5 @@ pub mod lights;
 pub mod integrator;
 pub mod pipeline;
 pub mod dataset;
+pub mod fingerprint;
 pub mod sweep;

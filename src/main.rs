@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use std::io::Read;
+use std::io::{IsTerminal, Read};
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
@@ -48,15 +48,26 @@ struct SweepArgs {
     /// Sensor scale factor (replaces camera.sensor.scale; 1 = full resolution).
     #[arg(long)]
     scale: Option<f64>,
+    /// Samples per pixel per frame (replaces render.spp).
     #[arg(long)]
     spp: Option<u32>,
+    /// Worker threads (default: all cores); never changes the images.
     #[arg(long)]
     threads: Option<usize>,
+    /// Sampler seed (replaces render.seed); the same seed and spp give the same images.
     #[arg(long)]
     seed: Option<u64>,
     /// Fuse the dataset when every frame is present.
     #[arg(long)]
     fuse: bool,
+    /// Re-render the frames of this run's range that were rendered from other inputs or settings
+    /// (default: refuse to mix them into one dataset, saying what changed).
+    #[arg(long)]
+    rerender_changed: bool,
+    /// Print the full JSON report on stdout (the default when stdout is not a terminal).
+    #[arg(long)]
+    json: bool,
+    /// No progress output (errors only).
     #[arg(short, long)]
     quiet: bool,
 }
@@ -77,6 +88,12 @@ struct FuseArgs {
     /// Resampler for registration: lanczos3, bicubic or bilinear.
     #[arg(long)]
     resampler: Option<String>,
+    /// Print the full JSON report on stdout (the default when stdout is not a terminal).
+    #[arg(long)]
+    json: bool,
+    /// No progress output.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -86,10 +103,13 @@ struct RenderArgs {
     /// Output EXR; the PNG and JSON sidecar are written beside it (x.exr → x.png, x.json).
     #[arg(short, long)]
     output: Option<PathBuf>,
+    /// Samples per pixel (replaces render.spp; the cap with --time-budget / --target-error).
     #[arg(long)]
     spp: Option<u32>,
+    /// Worker threads (default: all cores); never changes the image.
     #[arg(long)]
     threads: Option<usize>,
+    /// Sampler seed (replaces render.seed); the same seed and spp give the same image.
     #[arg(long)]
     seed: Option<u64>,
     /// Wall-clock budget (s); stops between passes.
@@ -144,8 +164,14 @@ fn run(cli: Cli) -> Result<()> {
         Command::Render(args) => render(args),
         Command::Sweep(args) => sweep(args),
         Command::Fuse(args) => {
-            let report = fuse(&args.dataset, args.output.as_deref(), args.measure.as_deref(), &args.method, args.resampler.as_deref())?;
-            print_json(&report)
+            let report = fuse(&args.dataset, args.output.as_deref(), args.measure.as_deref(), &args.method, args.resampler.as_deref(), !args.quiet)?;
+            if args.json || !std::io::stdout().is_terminal() {
+                print_json(&report)?;
+            }
+            if !args.quiet {
+                eprintln!("tiltlens: fused {} in {:.1} s: {}", args.dataset.display(), report["elapsed_s"].as_f64().unwrap_or(0.0), report["out_dir"].as_str().unwrap_or(""));
+            }
+            Ok(())
         }
         Command::ExportMitsuba { scene, out } => {
             let ls = tiltlens::scene::description::load_scene_file(&scene)?;
@@ -215,22 +241,53 @@ fn sweep(a: SweepArgs) -> Result<()> {
     use tiltlens::sweep as sw;
     let frames = a.frames.as_deref().map(sw::parse_frames).transpose()?;
     let out = a.out.unwrap_or_else(|| PathBuf::from("out").join(a.scene.file_stem().unwrap_or_default()));
-    let opts = sw::SweepOptions { frames, scale: a.scale, spp: a.spp, threads: a.threads, seed: a.seed, quiet: a.quiet };
+    let opts = sw::SweepOptions {
+        frames,
+        scale: a.scale,
+        spp: a.spp,
+        threads: a.threads,
+        seed: a.seed,
+        quiet: a.quiet,
+        rerender_changed: a.rerender_changed,
+        fuse_after: a.fuse,
+    };
     let report = sw::run_sweep(&a.scene, &out, &opts)?;
     let mut summary = serde_json::json!({ "sweep": report });
+    let mut fused_png = None;
     if a.fuse {
         if report.complete {
-            summary["fuse"] = serde_json::to_value(fuse(&out, None, None, &[], None)?)?;
+            let f = fuse(&out, None, None, &[], None, !a.quiet)?;
+            fused_png = f["outputs"][0]["png"].as_str().map(str::to_string);
+            summary["fuse"] = f;
         } else {
             eprintln!("tiltlens: not fusing: the dataset is incomplete (render the remaining frames first)");
         }
     }
-    print_json(&summary)
+    if a.json || !std::io::stdout().is_terminal() {
+        print_json(&summary)?;
+    }
+    if !a.quiet {
+        let d = out.display();
+        let state = if report.complete {
+            format!("complete ({} frames)", report.frames_total)
+        } else {
+            let (a, b) = (report.frames_requested[0], report.frames_requested[report.frames_requested.len() - 1] + 1);
+            format!("incomplete (this run did frames {a}..{b} of {}; when every range is done, run once without --frames)", report.frames_total)
+        };
+        eprintln!(
+            "tiltlens: dataset {d} {state} in {}: manifest {}{}{}",
+            sw::human_duration(report.elapsed_s),
+            report.manifest.display(),
+            report.contact_sheet.as_ref().map(|c| format!(", contact sheet {}", c.display())).unwrap_or_default(),
+            fused_png.map(|p| format!(", omnifocus {p}")).unwrap_or_default(),
+        );
+    }
+    Ok(())
 }
 
-fn fuse(dataset: &Path, out: Option<&Path>, measure: Option<&str>, methods: &[String], resampler: Option<&str>) -> Result<serde_json::Value> {
+fn fuse(dataset: &Path, out: Option<&Path>, measure: Option<&str>, methods: &[String], resampler: Option<&str>, progress: bool) -> Result<serde_json::Value> {
     use tiltlens::sweep::fuse as f;
-    let mut opts = f::FuseOptions::default();
+    let mut opts = f::FuseOptions { progress, ..Default::default() };
     if let Some(m) = measure {
         opts.measure = f::parse_measure(m)?;
     }

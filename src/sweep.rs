@@ -37,7 +37,8 @@
 //!                                   geometric blur of that point on this frame's sensor — major-
 //!                                   axis diameter, in pixels, of the ellipse where the cone from
 //!                                   the exit-pupil rim through the conjugate point meets the
-//!                                   sensor. Both −1 where the chief ray hits nothing.
+//!                                   sensor. Z = +∞ (as in the frames) and coc_px = −1 where the
+//!                                   chief ray hits nothing. frame_000.json: its fingerprint.
 //! DIR/ground_truth/reference.exr    the same for the reference pose
 //! DIR/reference_pinhole.exr/.png    all-in-focus pinhole image of the reference view
 //! DIR/contact_sheet.png             all frames, downscaled, row-major in frame order, labelled
@@ -90,6 +91,7 @@ pub use ground_truth::{ground_truth, GroundTruth};
 use crate::accel::Accel;
 use crate::dataset::{self, FrameEntry, FrameFiles, HomographyEntry, ImageFiles, Manifest, PixelMapping, Pose, SensorPoseEntry};
 use crate::error::{Error, Result};
+use crate::fingerprint::{json_fingerprint, scene_fingerprint, ImageFingerprint};
 use crate::optics::homography::{inter_image_homography, Homography};
 use crate::optics::imaging::pupil_centres;
 use crate::optics::{LensPose, PlanePose, PupilLens, Rotation, SensorPose};
@@ -479,6 +481,11 @@ pub struct SweepOptions {
     pub seed: Option<u64>,
     /// No progress output on stderr.
     pub quiet: bool,
+    /// Re-render the images of this run's range that were rendered from other inputs or
+    /// settings (instead of refusing to mix them; see [`run_sweep`]).
+    pub rerender_changed: bool,
+    /// A fusion follows this run (counted in the progress ETA only).
+    pub fuse_after: bool,
 }
 
 /// What [`run_sweep`] did.
@@ -543,16 +550,22 @@ struct SidecarInfo {
     spp: Option<u32>,
     estimated_relative_error: Option<f64>,
     render_time_s: Option<f64>,
+    fingerprint: Option<ImageFingerprint>,
 }
 
 fn read_sidecar(path: &Path) -> Option<SidecarInfo> {
     let text = std::fs::read_to_string(path).ok()?;
     let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let r = v.get("render")?;
+    let fingerprint = v.get("fingerprint").and_then(|f| serde_json::from_value(f.clone()).ok());
+    let Some(r) = v.get("render") else {
+        // Ground-truth sidecars carry only the fingerprint.
+        return Some(SidecarInfo { fingerprint, ..Default::default() });
+    };
     Some(SidecarInfo {
         spp: r.get("spp").and_then(|x| x.as_u64()).map(|x| x as u32),
         estimated_relative_error: r.get("estimated_relative_error").and_then(|x| x.as_f64()),
         render_time_s: r.get("elapsed_s").and_then(|x| x.as_f64()),
+        fingerprint,
     })
 }
 
@@ -613,6 +626,39 @@ pub struct SweepPlan {
     pub plane: PlanePose,
     pub homographies: Vec<Homography>,
     pub render: RenderSettings,
+    /// [`scene_fingerprint`] of the loaded scene (every image of the dataset shares it).
+    pub scene_fingerprint: String,
+}
+
+impl SweepPlan {
+    /// What determines an image of this plan taken with camera `cam`: with the render settings
+    /// for rendered images, without them for ground truth (which is not sampled).
+    pub fn fingerprint(&self, cam: &CameraDesc, rendered: bool) -> ImageFingerprint {
+        let camera = serde_json::to_value(cam).unwrap_or(serde_json::Value::Null);
+        ImageFingerprint {
+            software: format!("tiltlens {}", env!("CARGO_PKG_VERSION")),
+            scene: self.scene_fingerprint.clone(),
+            camera: json_fingerprint(&camera),
+            sensor_px: [cam.grid.width_px, cam.grid.height_px],
+            sensor_scale: cam.sensor_scale,
+            render: rendered.then(|| pixel_settings(&self.render)),
+        }
+    }
+    /// The pinhole reference's camera (the reference pose with a zero-diameter aperture).
+    pub fn pinhole_camera(&self) -> CameraDesc {
+        let mut pin = self.reference.clone();
+        pin.lens.entrance_pupil_diameter_mm = 0.0;
+        pin
+    }
+}
+
+/// The render settings that change pixels, as JSON (the thread count never does).
+fn pixel_settings(r: &RenderSettings) -> serde_json::Value {
+    let mut v = serde_json::to_value(r).unwrap_or(serde_json::Value::Null);
+    if let Some(o) = v.as_object_mut() {
+        o.remove("threads");
+    }
+    v
 }
 
 /// Load a scene's sweep and resolve every frame's camera and homography.
@@ -647,7 +693,8 @@ pub fn plan_sweep(loaded: &crate::scene::description::LoadedScene, opts: &SweepO
     if let Some(s) = opts.seed {
         render.seed = s;
     }
-    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render })
+    let scene_fingerprint = scene_fingerprint(&loaded.scene);
+    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render, scene_fingerprint })
 }
 
 fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: &crate::render::RenderResult) -> serde_json::Value {
@@ -659,6 +706,7 @@ fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: 
         "sensor_pose": sensor_entry(cam),
         "entrance_pupil_diameter_mm": cam.lens.entrance_pupil_diameter_mm,
         "render": render_summary(result),
+        "fingerprint": plan.fingerprint(cam, true),
     })
 }
 
@@ -680,20 +728,135 @@ fn render_image(
     Ok(result.elapsed_s)
 }
 
-fn write_ground_truth(cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
+/// Write a ground-truth EXR and then its sidecar (`.json`, the fingerprint): a ground truth
+/// without its sidecar counts as missing, so a run killed between the two redoes it.
+fn write_ground_truth(plan: &SweepPlan, cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
     let gt = ground_truth(cam, accel)?;
     dataset::write_exr_channels(
         path,
         gt.width,
         gt.height,
         &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_CHANNEL, &gt.coc_px)],
-    )
+    )?;
+    write_json(&path.with_extension("json"), &json!({ "software": dataset::Software::this(), "fingerprint": plan.fingerprint(cam, false) }))
 }
 
-/// Render a sweep into `out_dir` (see the module docs for the layout), resuming: frames already
-/// complete are kept. Writes `manifest.json` every time.
+/// The state of one image of a dataset on disk, against the plan.
+#[derive(Clone, Debug, PartialEq)]
+enum OnDisk {
+    /// Complete and rendered from exactly what the plan says.
+    Current,
+    /// Missing or incomplete (a killed run): to be made.
+    Missing,
+    /// Complete but made from something else: what differs.
+    Changed(Vec<String>),
+}
+
+/// Compare an image on disk (`complete`: its files are all there and read back) with the
+/// fingerprint the plan gives it.
+fn on_disk(complete: bool, sidecar: Option<&SidecarInfo>, want: &ImageFingerprint) -> OnDisk {
+    if !complete {
+        return OnDisk::Missing;
+    }
+    match sidecar.and_then(|s| s.fingerprint.as_ref()) {
+        None => OnDisk::Changed(vec!["it has no fingerprint (written by an older tiltlens)".into()]),
+        Some(old) => {
+            let d = want.differences_from(old);
+            if d.is_empty() { OnDisk::Current } else { OnDisk::Changed(d) }
+        }
+    }
+}
+
+fn frame_state(plan: &SweepPlan, out_dir: &Path, k: usize) -> OnDisk {
+    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let f = frame_files(k, plan.frames.len(), plan.spec.ground_truth);
+    let side = read_sidecar(&out_dir.join(&f.json));
+    on_disk(exr_complete(&out_dir.join(&f.exr), w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(&plan.frames[k], true))
+}
+
+fn gt_state(plan: &SweepPlan, path: &Path, cam: &CameraDesc) -> OnDisk {
+    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let side = read_sidecar(&path.with_extension("json"));
+    on_disk(gt_complete(path, w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(cam, false))
+}
+
+fn pinhole_state(plan: &SweepPlan, out_dir: &Path) -> OnDisk {
+    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let exr = out_dir.join("reference_pinhole.exr");
+    let side = read_sidecar(&exr.with_extension("json"));
+    on_disk(exr_complete(&exr, w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(&plan.pinhole_camera(), true))
+}
+
+/// Seconds as a person reads them: `48 s`, `3 min 05 s`.
+pub fn human_duration(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    if s < 60 { format!("{s} s") } else { format!("{} min {:02} s", s / 60, s % 60) }
+}
+
+/// The remaining steps of a sweep run and the time each kind took so far, for the ETA.
+struct Eta {
+    frames_left: usize,
+    gts_left: usize,
+    pinhole_left: bool,
+    fuse_left: bool,
+    frame_s: Vec<f64>,
+    gt_s: Vec<f64>,
+    /// Pixels x frames of the fusion that follows (0: none).
+    fuse_pixel_frames: f64,
+}
+
+impl Eta {
+    fn mean(v: &[f64]) -> Option<f64> {
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    }
+    /// Seconds left, once one frame has been timed: frames and the pinhole reference at the
+    /// mean frame time, ground truth at its mean time (before one is timed: 5 % of a frame, what
+    /// the card scene measures), fusion at 0.7 µs per pixel and frame (measured on the 2-core
+    /// reference machine: 5.3 s for 13 x 845 x 700).
+    fn left_s(&self) -> Option<f64> {
+        let frame = Self::mean(&self.frame_s)?;
+        let gt = Self::mean(&self.gt_s).unwrap_or(0.05 * frame);
+        let pin = if self.pinhole_left { frame } else { 0.0 };
+        let fuse = if self.fuse_left { 0.7e-6 * self.fuse_pixel_frames } else { 0.0 };
+        Some(self.frames_left as f64 * frame + self.gts_left as f64 * gt + pin + fuse)
+    }
+    fn say(&self) -> String {
+        match self.left_s() {
+            Some(s) => {
+                let mut parts = Vec::new();
+                if self.frames_left > 0 {
+                    parts.push(format!("{} frame{}", self.frames_left, if self.frames_left == 1 { "" } else { "s" }));
+                }
+                if self.gts_left > 0 {
+                    parts.push(format!("{} ground truth", self.gts_left));
+                }
+                if self.pinhole_left {
+                    parts.push("pinhole reference".into());
+                }
+                if self.fuse_left {
+                    parts.push("fusion".into());
+                }
+                if parts.is_empty() { "nothing left".into() } else { format!("about {} left ({})", human_duration(s), parts.join(", ")) }
+            }
+            None => "estimating the time left after the first frame".into(),
+        }
+    }
+}
+
+/// Render a sweep into `out_dir` (see the module docs for the layout), resuming: images already
+/// complete *and rendered from the same inputs and settings* (their fingerprints, see
+/// [`crate::fingerprint`]) are kept. An image on disk made from anything else is never mixed
+/// into the dataset: the run stops with an error saying what changed, before rendering anything,
+/// unless `opts.rerender_changed` asks to re-render the changed images of this run's range.
+/// Writes `manifest.json` every time.
 pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Result<SweepReport> {
     let start = Instant::now();
+    let say = |msg: String| {
+        if !opts.quiet {
+            eprintln!("sweep: {msg}");
+        }
+    };
+    say(format!("loading {}", scene_path.display()));
     let loaded = load_scene_file(scene_path)?;
     let plan = plan_sweep(&loaded, opts)?;
     let n = plan.frames.len();
@@ -703,29 +866,74 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
     }
     let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
     let gt_on = plan.spec.ground_truth;
+    // The pinhole reference (and the reference ground truth) belong to the run that owns frame 0.
+    let owns_reference = a == 0;
+
+    // What is on disk, against the plan: every image of the dataset, not only this run's range,
+    // so shards rendered with other settings are found before anything is written.
+    let mut changed: Vec<String> = Vec::new();
+    let mut frames_todo = Vec::new();
+    let mut gts_todo = Vec::new();
+    let in_range = |k: usize| a <= k && k < b;
+    let mut note = |what: String, state: OnDisk, mine: bool, todo: &mut Vec<usize>, k: usize| match state {
+        OnDisk::Current => {}
+        OnDisk::Missing if mine => todo.push(k),
+        OnDisk::Missing => {}
+        OnDisk::Changed(_) if mine && opts.rerender_changed => todo.push(k),
+        OnDisk::Changed(d) => changed.push(format!("{what}: {}", d.join("; "))),
+    };
+    for k in 0..n {
+        note(format!("frame {k}"), frame_state(&plan, out_dir, k), in_range(k), &mut frames_todo, k);
+        if let Some(g) = &frame_files(k, n, gt_on).ground_truth {
+            note(format!("ground truth of frame {k}"), gt_state(&plan, &out_dir.join(g), &plan.frames[k]), in_range(k), &mut gts_todo, k);
+        }
+    }
+    let mut pin_todo = Vec::new();
+    let mut ref_gt_todo = Vec::new();
+    if plan.spec.pinhole_reference {
+        note("the pinhole reference".into(), pinhole_state(&plan, out_dir), owns_reference, &mut pin_todo, 0);
+    }
+    if gt_on {
+        let p = out_dir.join("ground_truth/reference.exr");
+        note("the reference ground truth".into(), gt_state(&plan, &p, &plan.reference), owns_reference, &mut ref_gt_todo, 0);
+    }
+    if !changed.is_empty() {
+        let shown: Vec<&String> = changed.iter().take(6).collect();
+        let more = if changed.len() > shown.len() { format!("\n  … and {} more", changed.len() - shown.len()) } else { String::new() };
+        return Err(Error::DatasetMismatch {
+            dir: out_dir.to_path_buf(),
+            message: format!(
+                "holds images rendered from other inputs or settings than this run, and a dataset must not mix them:\n  {}{more}\n\
+                 Write to another --out, delete those files, or pass --rerender-changed to re-render the changed images of this run's \
+                 frame range (shards rendered with --frames need the same settings in every run).",
+                shown.iter().map(|s| s.as_str()).collect::<Vec<_>>().join("\n  ")
+            ),
+        });
+    }
+
     for sub in ["frames", "ground_truth"] {
         if sub == "frames" || gt_on {
             let d = out_dir.join(sub);
             std::fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
         }
     }
-    // The pinhole reference (and the reference ground truth) belong to the run that owns frame 0.
-    let owns_reference = a == 0;
-
     // Leftover temporaries of the files this run owns.
     let mut frame_names = Vec::new();
     let mut gt_names = Vec::new();
+    let file_name = |p: &str| Path::new(p).file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     for k in a..b {
         let f = frame_files(k, n, gt_on);
         for p in [&f.exr, &f.png, &f.json] {
-            frame_names.push(Path::new(p).file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default());
+            frame_names.push(file_name(p));
         }
         if let Some(g) = &f.ground_truth {
-            gt_names.push(Path::new(g).file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default());
+            gt_names.push(file_name(g));
+            gt_names.push(file_name(&g.replace(".exr", ".json")));
         }
     }
     if owns_reference {
         gt_names.push("reference.exr".into());
+        gt_names.push("reference.json".into());
     }
     remove_stale_temps(&out_dir.join("frames"), &frame_names);
     remove_stale_temps(&out_dir.join("ground_truth"), &gt_names);
@@ -754,67 +962,75 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
         contact_sheet: None,
         elapsed_s: 0.0,
     };
+    let mut eta = Eta {
+        frames_left: frames_todo.len(),
+        gts_left: gts_todo.len() + ref_gt_todo.len(),
+        pinhole_left: !pin_todo.is_empty(),
+        fuse_left: opts.fuse_after,
+        frame_s: Vec::new(),
+        gt_s: Vec::new(),
+        fuse_pixel_frames: w as f64 * h as f64 * n as f64,
+    };
+    let total = frames_todo.len();
+    if total + eta.gts_left + pin_todo.len() > 0 {
+        say(format!(
+            "{total} of frames {a}..{b} to render ({} already complete), {w}x{h} px, {} spp; {}",
+            (b - a) - total,
+            plan.render.spp,
+            eta.say()
+        ));
+    } else {
+        say(format!("frames {a}..{b} are complete and current; nothing to render"));
+    }
     let unit = plan.spec.kind.unit();
-    let todo: Vec<usize> = (a..b)
-        .filter(|&k| {
-            let f = frame_files(k, n, gt_on);
-            !(exr_complete(&out_dir.join(&f.exr), w, h) && read_sidecar(&out_dir.join(&f.json)).is_some())
-        })
-        .collect();
-    let sweep_start = Instant::now();
     let mut done_now = 0usize;
     for k in a..b {
         let f = frame_files(k, n, gt_on);
         let cam = &plan.frames[k];
         let value = plan.spec.values[k];
-        if let Some(g) = &f.ground_truth {
-            let p = out_dir.join(g);
-            if !gt_complete(&p, w, h) {
-                get_accel(&mut accel)?;
-                write_ground_truth(cam, accel.as_ref().unwrap_or_else(|| unreachable!()), &p)?;
-                report.ground_truth_written.push(k);
-            }
+        if let (Some(g), true) = (&f.ground_truth, gts_todo.contains(&k)) {
+            get_accel(&mut accel)?;
+            let t0 = Instant::now();
+            write_ground_truth(&plan, cam, accel.as_ref().unwrap_or_else(|| unreachable!()), &out_dir.join(g))?;
+            eta.gt_s.push(t0.elapsed().as_secs_f64());
+            eta.gts_left -= 1;
+            report.ground_truth_written.push(k);
         }
-        if !todo.contains(&k) {
+        if !frames_todo.contains(&k) {
             report.frames_skipped.push(k);
             continue;
         }
         get_accel(&mut accel)?;
-        if !opts.quiet {
-            eprintln!("sweep: frame {k} ({}/{} to render this run), {} = {value:+.4} {unit}", done_now + 1, todo.len(), plan.spec.kind.name());
-        }
+        say(format!("frame {k} ({}/{total} this run), {} = {value:+.4} {unit}", done_now + 1, plan.spec.kind.name()));
         let acc = accel.as_ref().unwrap_or_else(|| unreachable!());
+        let t0 = Instant::now();
         let t = render_image(&plan, &loaded.scene, acc, cam, &out_dir.join(&f.exr), json!({ "frame": k, "value": value, "unit": unit }), !opts.quiet)?;
+        eta.frame_s.push(t0.elapsed().as_secs_f64());
+        eta.frames_left -= 1;
         done_now += 1;
         report.frames_rendered.push(k);
         report.frame_render_s.push(t);
-        if !opts.quiet {
-            let per = sweep_start.elapsed().as_secs_f64() / done_now as f64;
-            eprintln!(
-                "sweep: frame {k} done in {t:.1} s; {done_now}/{} this run, about {:.0} s left",
-                todo.len(),
-                per * (todo.len() - done_now) as f64
-            );
-        }
+        say(format!("frame {k} done in {t:.1} s; {done_now}/{total} this run; {}", eta.say()));
     }
 
     // Pinhole reference and the reference pose's ground truth.
     let pin_exr = out_dir.join("reference_pinhole.exr");
-    if owns_reference && plan.spec.pinhole_reference && !(exr_complete(&pin_exr, w, h) && read_sidecar(&pin_exr.with_extension("json")).is_some()) {
+    if !pin_todo.is_empty() {
         get_accel(&mut accel)?;
-        if !opts.quiet {
-            eprintln!("sweep: rendering the pinhole reference");
-        }
-        let mut pin = plan.reference.clone();
-        pin.lens.entrance_pupil_diameter_mm = 0.0;
+        say("rendering the pinhole reference (all-in-focus view of the reference pose)".into());
         let acc = accel.as_ref().unwrap_or_else(|| unreachable!());
-        render_image(&plan, &loaded.scene, acc, &pin, &pin_exr, json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": unit }), !opts.quiet)?;
+        let t0 = Instant::now();
+        render_image(&plan, &loaded.scene, acc, &plan.pinhole_camera(), &pin_exr, json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": unit }), !opts.quiet)?;
+        eta.pinhole_left = false;
         report.pinhole_rendered = true;
+        say(format!("pinhole reference done in {:.1} s; {}", t0.elapsed().as_secs_f64(), eta.say()));
     }
-    let ref_gt = out_dir.join("ground_truth/reference.exr");
-    if owns_reference && gt_on && !gt_complete(&ref_gt, w, h) {
+    if !ref_gt_todo.is_empty() {
         get_accel(&mut accel)?;
-        write_ground_truth(&plan.reference, accel.as_ref().unwrap_or_else(|| unreachable!()), &ref_gt)?;
+        let t0 = Instant::now();
+        write_ground_truth(&plan, &plan.reference, accel.as_ref().unwrap_or_else(|| unreachable!()), &out_dir.join("ground_truth/reference.exr"))?;
+        eta.gts_left -= 1;
+        say(format!("reference ground truth done in {:.1} s", t0.elapsed().as_secs_f64()));
     }
 
     // Manifest (always) and contact sheet (once everything is there).
@@ -822,6 +1038,7 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
     if manifest.frames.iter().all(|f| f.complete) {
         let sheet = out_dir.join("contact_sheet.png");
         if !report.frames_rendered.is_empty() || !sheet.is_file() {
+            say("writing the contact sheet".into());
             write_contact_sheet(&manifest, out_dir, &sheet)?;
         }
         manifest.contact_sheet = Some("contact_sheet.png".into());
@@ -837,16 +1054,16 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
 pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
     let n = plan.frames.len();
     let gt_on = plan.spec.ground_truth;
-    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
     let p = dataset::mat3_from_rows(&plan.base.grid.pixel_from_sensor_matrix());
     let exact = plan.homographies.iter().all(|h| h.depth_independent);
     let frames: Vec<FrameEntry> = (0..n)
         .map(|k| {
             let files = frame_files(k, n, gt_on);
             let side = read_sidecar(&out_dir.join(&files.json));
-            let complete = exr_complete(&out_dir.join(&files.exr), w, h)
-                && side.is_some()
-                && files.ground_truth.as_ref().is_none_or(|g| gt_complete(&out_dir.join(g), w, h));
+            // Complete = there, reading back, and rendered from what this manifest describes
+            // (run_sweep refuses before it gets here when an image was made from anything else).
+            let complete = frame_state(plan, out_dir, k) == OnDisk::Current
+                && files.ground_truth.as_ref().is_none_or(|g| gt_state(plan, &out_dir.join(g), &plan.frames[k]) == OnDisk::Current);
             let side = side.unwrap_or_default();
             let hom = &plan.homographies[k];
             FrameEntry {
@@ -859,6 +1076,7 @@ pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
                 spp: side.spp,
                 estimated_relative_error: side.estimated_relative_error,
                 render_time_s: side.render_time_s,
+                fingerprint: complete.then(|| side.fingerprint.clone()).flatten(),
                 homography: HomographyEntry {
                     to_reference_mm: hom.rows(),
                     to_reference_px: dataset::rows_from_mat3(&hom.in_pixels(p)),
@@ -873,8 +1091,8 @@ pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
         json: "reference_pinhole.json".into(),
         ground_truth: gt_on.then(|| "ground_truth/reference.exr".into()),
     });
-    let pin_ok = !plan.spec.pinhole_reference || exr_complete(&out_dir.join("reference_pinhole.exr"), w, h);
-    let gt_ok = !gt_on || gt_complete(&out_dir.join("ground_truth/reference.exr"), w, h);
+    let pin_ok = !plan.spec.pinhole_reference || pinhole_state(plan, out_dir) == OnDisk::Current;
+    let gt_ok = !gt_on || gt_state(plan, &out_dir.join("ground_truth/reference.exr"), &plan.reference) == OnDisk::Current;
     let complete = frames.iter().all(|f| f.complete) && pin_ok && gt_ok;
     let reference_frame = plan.spec.values.iter().position(|v| (v - plan.spec.reference_value).abs() < 1e-9);
     let tilt = plan.spec.kind.is_tilt();
@@ -915,8 +1133,9 @@ pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
         reference_pinhole: pinhole,
         ground_truth: gt_on.then(|| dataset::GroundTruthInfo {
             channels: vec![dataset::GT_DEPTH_CHANNEL.into(), dataset::GT_COC_CHANNEL.into()],
-            miss_value: dataset::GROUND_TRUTH_MISS,
-            description: "Z: distance (mm) along the chief ray of the pixel centre (from the entrance-pupil centre) to the first surface; coc_px: major-axis diameter (pixels) of the geometric blur ellipse of that point on this frame's sensor (exit-pupil rim, 32 points, through the conjugate point); miss_value where the chief ray hits nothing".into(),
+            depth_miss_value: "+inf".into(),
+            coc_miss_value: dataset::COC_MISS,
+            description: "Z: distance (mm) along the chief ray of the pixel centre (from the entrance-pupil centre) to the first surface, +inf where the chief ray hits nothing (as the frames' Z); coc_px: major-axis diameter (pixels) of the geometric blur ellipse of that point on this frame's sensor (exit-pupil rim, 32 points, through the conjugate point), -1 where the chief ray hits nothing; each ground-truth EXR has a .json sidecar with its fingerprint".into(),
         }),
         contact_sheet: None,
         complete,

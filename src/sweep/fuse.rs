@@ -42,6 +42,8 @@ pub struct FuseOptions {
     pub measure: FocusMeasure,
     pub methods: Vec<FusionMethod>,
     pub resampler: Resampler,
+    /// One line on stderr per stage.
+    pub progress: bool,
 }
 
 impl Default for FuseOptions {
@@ -50,6 +52,7 @@ impl Default for FuseOptions {
             measure: FocusMeasure::default(),
             methods: vec![FusionMethod::Argmax, FusionMethod::default()],
             resampler: Resampler::Lanczos3,
+            progress: false,
         }
     }
 }
@@ -227,6 +230,43 @@ fn region_mean(map: &[f32], w: u32, h: u32, mask: &[bool]) -> Result<Option<f64>
     Ok(Some(mean_in_region(map, w, h, Region::Mask(mask))?))
 }
 
+/// Clamp negative values (resampling and blending undershoot) to 0.
+fn clamp_non_negative(img: &mut Image) {
+    for p in img.data.iter_mut() {
+        for c in p.iter_mut() {
+            *c = c.max(0.0);
+        }
+    }
+}
+
+/// The index map's legend: rows of (colour swatch, "frame value") entries under the map, white
+/// text on black, as many entries per row as fit in `width`. Returns (height, pixels).
+fn legend_strip(width: u32, entries: &[([u8; 3], String)]) -> (u32, Vec<[u8; 3]>) {
+    let s = (width / 500).clamp(1, 4);
+    let line_h = 9 * s;
+    let label_w = |t: &str| (t.chars().count() as u32 * 4 + 1) * s;
+    let cell_w = entries.iter().map(|(_, t)| 8 * s + 2 * s + label_w(t) + 6 * s).max().unwrap_or(1);
+    let per_row = (width / cell_w.max(1)).max(1) as usize;
+    let rows = entries.len().div_ceil(per_row) as u32;
+    let height = rows * line_h + 2 * s;
+    let mut img = Image::new(width, height);
+    let mut swatches = Vec::new();
+    for (i, (rgb, text)) in entries.iter().enumerate() {
+        let (cx, cy) = ((i % per_row) as u32 * cell_w + s, (i / per_row) as u32 * line_h + 2 * s);
+        swatches.push((cx, cy, *rgb));
+        dataset::draw_label(&mut img, cx + 10 * s, cy, s, text);
+    }
+    let mut px: Vec<[u8; 3]> = img.data.iter().map(|p| p.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)).collect();
+    for (cx, cy, rgb) in swatches {
+        for y in cy..(cy + 7 * s).min(height) {
+            for x in cx..(cx + 8 * s).min(width) {
+                px[(y * width + x) as usize] = rgb;
+            }
+        }
+    }
+    (height, px)
+}
+
 /// Register and fuse the dataset in `dir` (see the module docs). `out` defaults to `DIR/fused`.
 pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Result<FuseReport> {
     let start = Instant::now();
@@ -254,8 +294,19 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         frames.push(img);
         hs.push(dataset::mat3_from_rows(&f.homography.to_reference_px));
     }
-    let (reg, cov) = register(&frames, &hs, w, h, opts.resampler)?;
+    let say = |msg: String| {
+        if opts.progress {
+            eprintln!("fuse: {msg} ({:.1} s)", start.elapsed().as_secs_f64());
+        }
+    };
+    say(format!("read {} frames of {w}x{h} px; registering onto the reference", frames.len()));
+    let (mut reg, cov) = register(&frames, &hs, w, h, opts.resampler)?;
     drop(frames);
+    // Lanczos-3 (and bicubic) ring at hard edges with negative lobes; light is never negative,
+    // so registered frames are clamped at 0 (everything downstream sees only physical values).
+    for img in reg.iter_mut() {
+        clamp_non_negative(img);
+    }
 
     let out_dir = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join("fused"));
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::io(&out_dir, e))?;
@@ -278,8 +329,11 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
     let mut index_written = false;
     let index_path = out_dir.join("index_map.png");
     for method in &opts.methods {
-        let fused = fuse(&reg, Some(&cov), opts.measure, *method)?;
         let name = method_name(*method);
+        say(format!("focus measure + {name} fusion"));
+        let mut fused = fuse(&reg, Some(&cov), opts.measure, *method)?;
+        // The pyramid blend can undershoot at bright edges on black, as the resampler can.
+        clamp_non_negative(&mut fused.image);
         let exr = out_dir.join(format!("omnifocus_{name}.exr"));
         let png = out_dir.join(format!("omnifocus_{name}.png"));
         write_exr_image(&exr, &fused.image)?;
@@ -293,7 +347,15 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
                 .zip(&fused.coverage)
                 .map(|(&k, &c)| if c <= 0.0 { [0, 0, 0] } else { dataset::colormap(if n > 1 { k as f64 / (n - 1) as f64 } else { 0.0 }) })
                 .collect();
-            dataset::write_png_rgb8(&index_path, w, h, &rgb)?;
+            let legend_entries: Vec<([u8; 3], String)> = m
+                .frames
+                .iter()
+                .map(|f| (dataset::colormap(if n > 1 { f.index as f64 / (n - 1) as f64 } else { 0.0 }), format!("{} {:+.2}", f.index, f.value)))
+                .collect();
+            let (lh, legend) = legend_strip(w, &legend_entries);
+            let mut with_legend = rgb;
+            with_legend.extend(legend);
+            dataset::write_png_rgb8(&index_path, w, h + lh, &with_legend)?;
             let legend: Vec<serde_json::Value> = m
                 .frames
                 .iter()
@@ -314,6 +376,7 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         None => None,
     };
 
+    say("per-region focus (depth regions from the reference ground truth)".into());
     // Depth regions from the reference pose's chief-ray depth.
     let mut depth_source = None;
     let mut depth: Option<Vec<f32>> = None;
@@ -408,6 +471,7 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         depth_source,
         elapsed_s: start.elapsed().as_secs_f64(),
     };
+    say(format!("wrote {}", out_dir.display()));
     let jpath = out_dir.join("fuse.json");
     write_json(&jpath, &serde_json::to_value(&report).map_err(|e| Error::parse(&jpath, e.to_string()))?)?;
     Ok(report)

@@ -8,11 +8,12 @@
 //! rim through X' are intersected with the sensor plane, and the largest distance between two of
 //! those points is the ellipse's major-axis diameter (exact for an even count when the section is
 //! centrally symmetric, e.g. an untilted sensor; otherwise within (1 − cos(π/32)) ≈ 0.5 %).
-//! Values are in pixels. Misses get [`crate::dataset::GROUND_TRUTH_MISS`] in both channels; a
+//! Values are in pixels. Misses get depth [`crate::dataset::DEPTH_MISS`] (+∞, as the frames' Z)
+//! and CoC [`crate::dataset::COC_MISS`] (−1); a
 //! blur larger than the sensor diagonal (a cone nearly parallel to the sensor) is capped there.
 
 use crate::accel::{Accel, Ray};
-use crate::dataset::GROUND_TRUTH_MISS;
+use crate::dataset::{COC_MISS, DEPTH_MISS};
 use crate::error::Result;
 use crate::optics::imaging::{chief_ray_for_sensor_point, collineation, pupil_centres};
 use crate::optics::{LensPose, SensorPose};
@@ -90,8 +91,8 @@ pub fn ground_truth(desc: &CameraDesc, accel: &Accel) -> Result<GroundTruth> {
     let rim = exit_pupil_rim(desc, &pose);
     let pinhole = desc.lens.is_pinhole();
     let cap_mm = grid.width_mm().hypot(grid.height_mm());
-    let mut depth = vec![GROUND_TRUTH_MISS; w * h];
-    let mut coc = vec![GROUND_TRUTH_MISS; w * h];
+    let mut depth = vec![DEPTH_MISS; w * h];
+    let mut coc = vec![COC_MISS; w * h];
     depth.par_chunks_mut(w).zip(coc.par_chunks_mut(w)).enumerate().for_each(|(row, (drow, crow))| {
         for col in 0..w {
             let s = grid.sensor_from_pixel(col as f64 + 0.5, row as f64 + 0.5);
