@@ -2,7 +2,7 @@
 """Our registered card stack beside the paper's registered Zemax stack, same frames, same crop.
 
     $(bash reference/setup_venv.sh | tail -1) reference/compare_zemax.py DATASET \
-        [--zemax ../shared/zemax-stack] [--out reference/results/cards_vs_zemax.png]
+        [--zemax reference/zemax-stack] [--out reference/results/cards_vs_zemax.png]
 
 DATASET is a `tiltlens sweep` directory at the Zemax grid (845 x 700, `scale = 4`) after
 `tiltlens fuse` (which writes DATASET/fused/registered/frame_XXX.png). The Zemax frames are raw
@@ -67,10 +67,17 @@ def card_boxes(manifest, w, h):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
-    ap.add_argument("--zemax", default=os.path.join(HERE, "..", "..", "shared", "zemax-stack"))
+    ap.add_argument("--zemax", default=os.path.join(HERE, "zemax-stack"))
     ap.add_argument("--out", default=os.path.join(HERE, "results", "cards_vs_zemax.png"))
     ap.add_argument("--frames", default="0,3,6,9,12")
     a = ap.parse_args()
+    # Missing inputs: one line saying what to do, not a traceback.
+    need = [(os.path.join(a.dataset, "manifest.json"), "run `tiltlens sweep scenes/cards/cards.toml --out DATASET --fuse` first"),
+            (os.path.join(a.dataset, "fused", "registered", "frame_000.png"), "run `tiltlens fuse DATASET` first"),
+            (os.path.join(a.zemax, "frame_000.png"), "give --zemax DIR (the stack ships in reference/zemax-stack)")]
+    for path, fix in need:
+        if not os.path.isfile(path):
+            raise SystemExit(f"compare_zemax.py: {path} not found: {fix}")
     m = json.load(open(os.path.join(a.dataset, "manifest.json")))
     frames = [int(k) for k in a.frames.split(",")]
     ours = {k: mpimg.imread(os.path.join(a.dataset, "fused", "registered", f"frame_{k:03d}.png")) for k in range(len(m["frames"]))}

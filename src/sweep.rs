@@ -67,8 +67,15 @@
 //!
 //! # Resuming and batch schedulers
 //! Each frame writes its ground truth, PNG and JSON sidecar first and its EXR last, each through a
-//! temporary file and an atomic rename: a frame whose EXR exists (and reads back, with its sidecar)
-//! is complete and is skipped on re-run, so an interrupted sweep resumes where it stopped.
+//! temporary file and an atomic rename (an image being replaced loses its old sidecar first): a
+//! frame whose EXR exists and reads back, with its sidecar, is complete and is skipped on re-run,
+//! so an interrupted sweep resumes where it stopped — but only if its sidecar's fingerprint
+//! (`crate::fingerprint`: scene content, camera, pixel-affecting render settings, software
+//! version) equals what this run would render. An image made from anything else stops the run
+//! before it writes anything, with a message naming each changed image and what changed
+//! (`render.spp 8 → 16`, `scene content`, …); `--rerender-changed` re-renders those of the run's
+//! range instead. So `--frames` shards rendered with different settings cannot end up in one
+//! manifest, and the manifest always describes the frames on disk.
 //! `--frames A..B` renders frames A ≤ k < B only, so a stack can be spread over machines:
 //! ```sh
 //! # Slurm job array, one frame per task (the pinhole reference goes with the task that owns frame 0):
@@ -569,16 +576,11 @@ fn read_sidecar(path: &Path) -> Option<SidecarInfo> {
     })
 }
 
-/// An EXR that exists, reads back and has the expected size.
-fn exr_complete(path: &Path, w: u32, h: u32) -> bool {
-    path.is_file() && read_exr_layers(path).map(|l| l.rgb.width == w && l.rgb.height == h).unwrap_or(false)
-}
-
-fn gt_complete(path: &Path, w: u32, h: u32) -> bool {
-    path.is_file()
-        && dataset::read_exr_channels(path)
-            .map(|c| c.width == w && c.height == h && c.get(dataset::GT_COC_CHANNEL).is_some() && c.get(dataset::GT_DEPTH_CHANNEL).is_some())
-            .unwrap_or(false)
+fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
+        _ => Ok(()),
+    }
 }
 
 /// Remove `NAME.tmp-*` leftovers (from a killed run) of the given files.
@@ -721,6 +723,9 @@ fn render_image(
     progress: bool,
 ) -> Result<f64> {
     let camera = build_camera(cam)?;
+    // An old sidecar must not survive beside a half-replaced image: without it the image counts
+    // as missing until the new EXR (written last) is in place.
+    remove_if_present(&exr.with_extension("json"))?;
     let result = render_scene(scene, accel, &camera, &plan.render, progress)?;
     write_png_srgb(&exr.with_extension("png"), &result.film.mean_image())?;
     write_json(&exr.with_extension("json"), &sidecar(plan, what, cam, &result))?;
@@ -731,6 +736,7 @@ fn render_image(
 /// Write a ground-truth EXR and then its sidecar (`.json`, the fingerprint): a ground truth
 /// without its sidecar counts as missing, so a run killed between the two redoes it.
 fn write_ground_truth(plan: &SweepPlan, cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
+    remove_if_present(&path.with_extension("json"))?;
     let gt = ground_truth(cam, accel)?;
     dataset::write_exr_channels(
         path,
@@ -752,39 +758,64 @@ enum OnDisk {
     Changed(Vec<String>),
 }
 
-/// Compare an image on disk (`complete`: its files are all there and read back) with the
-/// fingerprint the plan gives it.
-fn on_disk(complete: bool, sidecar: Option<&SidecarInfo>, want: &ImageFingerprint) -> OnDisk {
-    if !complete {
+/// Compare an image on disk with the fingerprint the plan gives it. `present`: its files exist
+/// and read back (at any size); `right_size`: at the plan's size.
+fn on_disk(present: bool, right_size: bool, sidecar: Option<&SidecarInfo>, want: &ImageFingerprint) -> OnDisk {
+    if !present || sidecar.is_none() {
         return OnDisk::Missing;
     }
     match sidecar.and_then(|s| s.fingerprint.as_ref()) {
         None => OnDisk::Changed(vec!["it has no fingerprint (written by an older tiltlens)".into()]),
         Some(old) => {
             let d = want.differences_from(old);
-            if d.is_empty() { OnDisk::Current } else { OnDisk::Changed(d) }
+            if !d.is_empty() {
+                OnDisk::Changed(d)
+            } else if right_size {
+                OnDisk::Current
+            } else {
+                // Same fingerprint, wrong size: a damaged file, redo it.
+                OnDisk::Missing
+            }
         }
     }
 }
 
+/// The size of an EXR that reads back.
+fn exr_size(path: &Path) -> Option<(u32, u32)> {
+    if !path.is_file() {
+        return None;
+    }
+    read_exr_layers(path).ok().map(|l| (l.rgb.width, l.rgb.height))
+}
+
+fn gt_size(path: &Path) -> Option<(u32, u32)> {
+    if !path.is_file() {
+        return None;
+    }
+    dataset::read_exr_channels(path)
+        .ok()
+        .filter(|c| c.get(dataset::GT_COC_CHANNEL).is_some() && c.get(dataset::GT_DEPTH_CHANNEL).is_some())
+        .map(|c| (c.width, c.height))
+}
+
+fn image_state(plan: &SweepPlan, size: Option<(u32, u32)>, sidecar: &Path, cam: &CameraDesc, rendered: bool) -> OnDisk {
+    let want = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let side = read_sidecar(sidecar);
+    on_disk(size.is_some(), size == Some(want), side.as_ref(), &plan.fingerprint(cam, rendered))
+}
+
 fn frame_state(plan: &SweepPlan, out_dir: &Path, k: usize) -> OnDisk {
-    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
     let f = frame_files(k, plan.frames.len(), plan.spec.ground_truth);
-    let side = read_sidecar(&out_dir.join(&f.json));
-    on_disk(exr_complete(&out_dir.join(&f.exr), w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(&plan.frames[k], true))
+    image_state(plan, exr_size(&out_dir.join(&f.exr)), &out_dir.join(&f.json), &plan.frames[k], true)
 }
 
 fn gt_state(plan: &SweepPlan, path: &Path, cam: &CameraDesc) -> OnDisk {
-    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
-    let side = read_sidecar(&path.with_extension("json"));
-    on_disk(gt_complete(path, w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(cam, false))
+    image_state(plan, gt_size(path), &path.with_extension("json"), cam, false)
 }
 
 fn pinhole_state(plan: &SweepPlan, out_dir: &Path) -> OnDisk {
-    let (w, h) = (plan.base.grid.width_px, plan.base.grid.height_px);
     let exr = out_dir.join("reference_pinhole.exr");
-    let side = read_sidecar(&exr.with_extension("json"));
-    on_disk(exr_complete(&exr, w, h) && side.is_some(), side.as_ref(), &plan.fingerprint(&plan.pinhole_camera(), true))
+    image_state(plan, exr_size(&exr), &exr.with_extension("json"), &plan.pinhole_camera(), true)
 }
 
 /// Seconds as a person reads them: `48 s`, `3 min 05 s`.
