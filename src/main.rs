@@ -174,8 +174,12 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::ExportMitsuba { scene, out } => {
+            let t0 = std::time::Instant::now();
+            eprintln!("export-mitsuba: loading {}", scene.display());
             let ls = tiltlens::scene::description::load_scene_file(&scene)?;
+            eprintln!("export-mitsuba: writing {} triangles, {} textures to {}", ls.scene.triangles.len(), ls.scene.textures.len(), out.display());
             tiltlens::mitsuba_export::export_scene(&ls.scene, &ls.camera, ls.render.max_depth, ls.render.spp, &out)?;
+            eprintln!("export-mitsuba: wrote {} in {:.1} s", out.join("scene.json").display(), t0.elapsed().as_secs_f64());
             print_json(&serde_json::json!({ "exported": out.display().to_string(), "triangles": ls.scene.triangles.len() }))
         }
     }
@@ -187,6 +191,9 @@ fn is_scene_file(p: &Path) -> bool {
 
 fn render(a: RenderArgs) -> Result<()> {
     use tiltlens::scene::description as d;
+    if !a.quiet {
+        eprintln!("render: loading {}", a.input.display());
+    }
     let ls = if is_scene_file(&a.input) {
         d::load_scene_file(&a.input)?
     } else {
@@ -213,6 +220,9 @@ fn render(a: RenderArgs) -> Result<()> {
         None if is_scene_file(&a.input) => ls.output.path.clone(),
         None => PathBuf::from("out").join(a.input.file_stem().unwrap_or_default()).with_extension("exr"),
     };
+    if !a.quiet {
+        eprintln!("render: building the BVH over {} triangles", ls.scene.triangles.len());
+    }
     let accel = tiltlens::accel::Accel::build(&ls.scene)?;
     let result = tiltlens::pipeline::render_scene(&ls.scene, &accel, &ls.camera, &settings, !a.quiet)?;
     let layers: Vec<tiltlens::output::Layer> = ls.output.layers.clone();

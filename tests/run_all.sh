@@ -6,13 +6,17 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 mkdir -p target
-echo "== Rust tests (cargo test) =="
-cargo test --no-fail-fast 2>&1 | tee target/rust-tests.log
-cargo build --release --quiet
+# One profile for everything (Cargo.toml): the release build of the main job is reused here.
+echo "== Rust tests (cargo test --release) =="
+cargo build --release
+cargo test --release --no-fail-fast 2>&1 | tee target/rust-tests.log
 
 echo "== Mitsuba 3 reference: environment =="
 PY="$(bash reference/setup_venv.sh | tail -n 1)"
 export TILTLENS_BIN="$PWD/target/release/tiltlens"
+
+echo "== README examples, run as written =="
+python3 tests/readme_examples.py --python "$PY"
 
 echo "== Mitsuba 3 reference: pupil-sensor self-test =="
 "$PY" reference/test_pupil_sensor.py
