@@ -307,6 +307,46 @@ pub struct Accel {
     tri_ids: Vec<u32>,
     node_test: NodeTest,
     triangle_count: usize,
+    dropped: DroppedTriangles,
+}
+
+/// Triangles left out of the BVH because no ray can hit them differently (load report).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct DroppedTriangles {
+    /// Zero area (collinear or repeated vertices): Möller–Trumbore's determinant is 0 for every
+    /// ray, so they were never hit.
+    pub degenerate: usize,
+    /// Exact duplicates (same three vertex positions, same winding) of an earlier triangle; the
+    /// earliest one is kept. Coincident copies made the build ~100x slower (README).
+    pub duplicate: usize,
+}
+
+/// Which triangles go into the BVH: all but zero-area ones and exact duplicates (same positions
+/// in the same cyclic order, i.e. the same winding; a flipped copy is kept). Deterministic:
+/// the first of a set of duplicates (lowest scene index) is kept.
+fn kept_triangles(scene: &Scene) -> (Vec<u32>, DroppedTriangles) {
+    let mut dropped = DroppedTriangles::default();
+    let mut seen: std::collections::HashSet<[[u32; 3]; 3]> = std::collections::HashSet::with_capacity(scene.triangles.len());
+    let mut kept = Vec::with_capacity(scene.triangles.len());
+    for (i, t) in scene.triangles.iter().enumerate() {
+        let p = t.v.map(|v| scene.positions[v as usize]);
+        // The edges as the intersection test stores them (f32), crossed exactly in f64.
+        let (e1, e2) = ((p[1] - p[0]).as_dvec3(), (p[2] - p[0]).as_dvec3());
+        if e1.cross(e2) == glam::DVec3::ZERO {
+            dropped.degenerate += 1;
+            continue;
+        }
+        let bits = p.map(|q| [q.x.to_bits(), q.y.to_bits(), q.z.to_bits()]);
+        // Canonical cyclic rotation (smallest vertex first) keeps the winding.
+        let r = (0..3).min_by_key(|&k| bits[k]).unwrap_or(0);
+        let key = [bits[r], bits[(r + 1) % 3], bits[(r + 2) % 3]];
+        if !seen.insert(key) {
+            dropped.duplicate += 1;
+            continue;
+        }
+        kept.push(i as u32);
+    }
+    (kept, dropped)
 }
 
 impl std::fmt::Debug for Accel {
@@ -319,11 +359,27 @@ impl std::fmt::Debug for Accel {
     }
 }
 
+/// Largest vertex coordinate magnitude (mm) the BVH accepts. obvhs's builder computes
+/// bounding-box extents in f32 and quantises child boxes against them; three triangles spread
+/// over ±3e19 mm still build, ±1e20 mm panics inside obvhs (`bvh2_to_cwbvh.rs:369`; measured
+/// with obvhs 0.4.0 on this project's build, see README "Hostile inputs and limits"). 1e15 mm
+/// (a thousand times beyond the solar system) keeps four orders of magnitude below that, and the
+/// renderer's working range (1e-3 mm to 1e7 mm) far inside it. Loaders check it per file so the
+/// error names the file and mesh; this module checks it again for scenes built by hand.
+pub const MAX_COORD_MM: f64 = 1e15;
+
 /// Check the scene's triangle indices and vertex positions (user input: no panics later).
 fn validate_scene(scene: &Scene) -> Result<()> {
     for (i, p) in scene.positions.iter().enumerate() {
         if !p.is_finite() {
             return Err(Error::invalid(format!("scene.positions[{i}]"), format!("{p:?}"), "vertex position must be finite"));
+        }
+        if p.abs().max_element() as f64 > MAX_COORD_MM {
+            return Err(Error::invalid(
+                format!("scene.positions[{i}]"),
+                format!("{p:?}"),
+                format!("vertex coordinates must lie within ±{MAX_COORD_MM:e} mm (beyond that the BVH's extents are not representable)"),
+            ));
         }
     }
     let n = scene.positions.len();
@@ -363,12 +419,13 @@ impl Accel {
         #[cfg(not(target_arch = "x86_64"))]
         let node_test = NodeTest::Scalar;
         let triangle_count = scene.triangles.len();
-        if triangle_count == 0 {
-            return Ok(Accel { bvh: None, tris: Vec::new(), tri_ids: Vec::new(), node_test, triangle_count });
+        let (kept, dropped) = kept_triangles(scene);
+        if kept.is_empty() {
+            return Ok(Accel { bvh: None, tris: Vec::new(), tri_ids: Vec::new(), node_test, triangle_count, dropped });
         }
-        let obvhs_tris: Vec<obvhs::triangle::Triangle> = scene
-            .triangles
+        let obvhs_tris: Vec<obvhs::triangle::Triangle> = kept
             .iter()
+            .map(|&i| &scene.triangles[i as usize])
             .map(|t| obvhs::triangle::Triangle {
                 v0: scene.positions[t.v[0] as usize].into(),
                 v1: scene.positions[t.v[1] as usize].into(),
@@ -379,14 +436,19 @@ impl Accel {
         let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(&obvhs_tris, quality.params(), &mut core_time);
         drop(obvhs_tris);
         // Reorder once: leaf primitive ids index BVH order.
-        let tri_ids = bvh.primitive_indices.clone();
+        let tri_ids: Vec<u32> = bvh.primitive_indices.iter().map(|&k| kept[k as usize]).collect();
         let tris = tri_ids.iter().map(|&i| tri_data(scene, i as usize)).collect();
-        Ok(Accel { bvh: Some(bvh), tris, tri_ids, node_test, triangle_count })
+        Ok(Accel { bvh: Some(bvh), tris, tri_ids, node_test, triangle_count, dropped })
     }
 
     /// Number of scene triangles.
     pub fn triangle_count(&self) -> usize {
         self.triangle_count
+    }
+
+    /// Triangles left out of the BVH (zero area, exact duplicates).
+    pub fn dropped_triangles(&self) -> DroppedTriangles {
+        self.dropped
     }
 
     /// Use the portable node test even where AVX2 is available (benchmarks, tests).

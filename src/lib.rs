@@ -56,3 +56,4 @@ pub mod integrator;
 pub mod pipeline;
 pub mod dataset;
 pub mod sweep;
+pub mod limits;

@@ -1,8 +1,7 @@
 //! The `tiltlens` command line: a thin front end over the library (anyhow lives only here).
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
@@ -10,6 +9,10 @@ use std::path::{Path, PathBuf};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Memory limit in GB (default: env TILTLENS_MEMORY_LIMIT_GB, else the available memory);
+    /// requests estimated to need more are refused before loading.
+    #[arg(long, global = true)]
+    memory_limit_gb: Option<f64>,
 }
 
 #[derive(Subcommand)]
@@ -107,15 +110,18 @@ struct RenderArgs {
     /// No progress bar.
     #[arg(short, long)]
     quiet: bool,
+    /// Overwrite an existing output file even if tiltlens did not write it.
+    #[arg(long)]
+    force: bool,
 }
 
 fn read_request(path: &Path) -> Result<(String, PathBuf)> {
     if path == Path::new("-") {
-        let mut s = String::new();
-        std::io::stdin().read_to_string(&mut s).context("reading the request from stdin")?;
-        Ok((s, PathBuf::from("<stdin>")))
+        let src = PathBuf::from("<stdin>");
+        let s = tiltlens::limits::read_stream_bounded(std::io::stdin().lock(), tiltlens::limits::MAX_TEXT_BYTES, &src)?;
+        Ok((s, src))
     } else {
-        let s = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let s = tiltlens::limits::read_text_bounded(path, tiltlens::limits::MAX_TEXT_BYTES, "the request")?;
         Ok((s, path.to_path_buf()))
     }
 }
@@ -127,6 +133,9 @@ fn print_json(v: &serde_json::Value) -> Result<()> {
 
 fn run(cli: Cli) -> Result<()> {
     use tiltlens::cli as c;
+    if let Some(gb) = cli.memory_limit_gb {
+        tiltlens::limits::set_memory_limit_gb(gb)?;
+    }
     match cli.command {
         Command::ImagePoints { request } => {
             let (text, src) = read_request(&request)?;
@@ -161,6 +170,10 @@ fn is_scene_file(p: &Path) -> bool {
 
 fn render(a: RenderArgs) -> Result<()> {
     use tiltlens::scene::description as d;
+    if let Some(o) = &a.output {
+        // Fail before loading anything when the output may not be written.
+        tiltlens::output::check_overwrite(&o.with_extension("exr"), a.force)?;
+    }
     let ls = if is_scene_file(&a.input) {
         d::load_scene_file(&a.input)?
     } else {
@@ -187,7 +200,12 @@ fn render(a: RenderArgs) -> Result<()> {
         None if is_scene_file(&a.input) => ls.output.path.clone(),
         None => PathBuf::from("out").join(a.input.file_stem().unwrap_or_default()).with_extension("exr"),
     };
+    tiltlens::output::check_overwrite(&exr, a.force)?;
     let accel = tiltlens::accel::Accel::build(&ls.scene)?;
+    let dropped = accel.dropped_triangles();
+    if !a.quiet && dropped.degenerate + dropped.duplicate > 0 {
+        eprintln!("tiltlens: left out of the BVH: {} zero-area and {} duplicate triangles", dropped.degenerate, dropped.duplicate);
+    }
     let result = tiltlens::pipeline::render_scene(&ls.scene, &accel, &ls.camera, &settings, !a.quiet)?;
     let layers: Vec<tiltlens::output::Layer> = ls.output.layers.clone();
     let sidecar = serde_json::json!({
@@ -196,6 +214,7 @@ fn render(a: RenderArgs) -> Result<()> {
         "camera": ls.camera_desc,
         "render_settings": settings,
         "result": tiltlens::pipeline::render_summary(&result),
+        "triangles": { "scene": accel.triangle_count(), "dropped": dropped },
         "exr_channels": "R,G,B (+ Z: depth mm, P.x/P.y/P.z, N.x/N.y/N.z, variance.R/G/B when requested)",
     });
     tiltlens::pipeline::write_render(&exr, &result, &layers, &sidecar)?;

@@ -1,10 +1,14 @@
 //! Files written by tiltlens: OpenEXR renders with optional AOV layers, sRGB PNG previews and
 //! JSON sidecars — all written atomically.
 //!
-//! **Atomic writes** (ARCHITECTURE.md): the bytes go to `NAME.tmp-<pid>` in the destination's own
-//! directory (so the final `rename` stays within one file system and is atomic on POSIX), are
-//! flushed and synced, and only then renamed over `NAME`. Any error on the way removes the
-//! temporary file, so a reader sees either the old file, or the complete new one, never half of it.
+//! **Atomic writes** (ARCHITECTURE.md): the bytes go to a new file `NAME.tmp-<pid>-<random>` in
+//! the destination's own directory (created with `create_new`, so an existing file or a planted
+//! symlink is never opened; the final `rename` stays within one file system and is atomic on
+//! POSIX), are flushed and synced, and only then renamed over `NAME`. A destination that is a
+//! symbolic link is refused. Any error on the way removes the temporary file, so a reader sees
+//! either the old file, or the complete new one, never half of it. EXRs carry the standard
+//! `software` header attribute ("tiltlens VERSION"), which [`check_overwrite`] uses to tell our
+//! outputs from files a render must not replace.
 //!
 //! **EXR** (via the `exr` crate): one single-part scan-line image, ZIP-compressed (lossless),
 //! every channel float32 linear. Channel names:
@@ -76,36 +80,129 @@ impl ExrLayers {
     }
 }
 
-fn temp_path(path: &Path) -> Result<PathBuf> {
+/// A fresh random 64-bit value: std's `RandomState` is seeded from the OS per process, mixed
+/// with the time and a counter so that two calls never repeat.
+fn random_u64() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u64(COUNTER.fetch_add(1, Ordering::Relaxed));
+    h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
+    h.write_u32(std::process::id());
+    h.finish()
+}
+
+/// Create the temporary file `NAME.tmp-<pid>-<random>` beside `path` with `create_new`
+/// (O_CREAT | O_EXCL: never opens an existing file and never follows a planted symlink, even a
+/// dangling one). The `NAME.tmp-` prefix is what `sweep`'s stale-temp cleanup matches.
+fn create_temp(path: &Path) -> Result<(PathBuf, File)> {
     let name = path
         .file_name()
         .ok_or_else(|| Error::io(path, std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path has no file name")))?;
-    let mut tmp = name.to_os_string();
-    tmp.push(format!(".tmp-{}", std::process::id()));
-    Ok(path.with_file_name(tmp))
+    let mut last = None;
+    for _ in 0..16 {
+        let mut tmp = name.to_os_string();
+        tmp.push(format!(".tmp-{}-{:016x}", std::process::id(), random_u64()));
+        let tmp = path.with_file_name(tmp);
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp) {
+            Ok(f) => return Ok((tmp, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((tmp, e)),
+            Err(e) => return Err(Error::io(&tmp, e)),
+        }
+    }
+    let (tmp, e) = last.expect("the loop ran");
+    Err(Error::io(tmp, e))
 }
 
-/// Write a file atomically: `write` fills a buffered writer on `NAME.tmp-<pid>` (same
-/// directory), which is then synced and renamed to `path`. On any error the temporary file is
-/// removed and `path` is untouched.
+/// Refuse to write to `path` when it is a symbolic link (renaming over it would replace the
+/// link, and a reader following it would not see our file; a planted link is an attack).
+fn refuse_symlink(path: &Path) -> Result<()> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => Err(Error::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a symbolic link; refusing to replace it (remove it or write elsewhere)"),
+        )),
+        Ok(m) if m.is_dir() => Err(Error::io(path, std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a directory; cannot write a file there"))),
+        _ => Ok(()),
+    }
+}
+
+/// Write a file atomically: `write` fills a buffered writer on a new temporary file
+/// `NAME.tmp-<pid>-<random>` (same directory, created exclusively), which is then synced and
+/// renamed to `path`. A `path` that is a symbolic link is refused. On any error the temporary
+/// file is removed and `path` is untouched.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<()>
 where
     F: FnOnce(&mut BufWriter<File>) -> Result<()>,
 {
-    let tmp = temp_path(path)?;
-    let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    refuse_symlink(path)?;
+    let (tmp, file) = create_temp(path)?;
     let result = (|| {
         let mut w = BufWriter::new(file);
         write(&mut w)?;
         let file = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(&tmp, e))?;
         drop(file);
+        // Checked again just before the rename: the window is the write itself.
+        refuse_symlink(path)?;
         std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// The EXR header attribute that marks a file as written by tiltlens (`software`, a standard
+/// OpenEXR attribute), e.g. "tiltlens 0.1.0".
+pub fn software_tag() -> String {
+    format!("tiltlens {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// Whether `exr` carries our `software` header attribute (only the header is read).
+fn exr_is_ours(exr: &Path) -> bool {
+    match exr::meta::MetaData::read_from_file(exr, false) {
+        Ok(m) => m.headers.iter().any(|h| h.own_attributes.software_name.as_ref().is_some_and(|t| t.as_slice().starts_with(b"tiltlens"))),
+        Err(_) => false,
+    }
+}
+
+/// Whether `json` is a tiltlens sidecar (`"software": {"name": "tiltlens"}`); read bounded.
+fn sidecar_is_ours(json: &Path) -> bool {
+    let Ok(text) = crate::limits::read_text_bounded(json, crate::limits::MAX_TEXT_BYTES, "the JSON sidecar") else { return false };
+    serde_json::from_str::<serde_json::Value>(&text).is_ok_and(|v| v["software"]["name"] == "tiltlens")
+}
+
+/// Before a render writes `exr` and its siblings (`x.png`, `x.json`): refuse symbolic links,
+/// and refuse to overwrite an existing file that tiltlens did not write — unless `force`. An
+/// existing EXR is ours when its header has our `software` attribute or its JSON sidecar is
+/// ours; an existing PNG or JSON is ours when the sidecar is ours.
+pub fn check_overwrite(exr: &Path, force: bool) -> Result<()> {
+    let (png, json) = (exr.with_extension("png"), exr.with_extension("json"));
+    for p in [exr, png.as_path(), json.as_path()] {
+        refuse_symlink(p)?;
+    }
+    if force {
+        return Ok(());
+    }
+    let ours_sidecar = json.exists() && sidecar_is_ours(&json);
+    for p in [exr, png.as_path(), json.as_path()] {
+        if !p.exists() {
+            continue;
+        }
+        let ours = ours_sidecar || (p == exr && exr_is_ours(exr));
+        if !ours {
+            return Err(Error::io(
+                p,
+                std::io::Error::new(
+                    std::io::ErrorKind::AlreadyExists,
+                    "exists and is not a tiltlens output (no tiltlens EXR header, no tiltlens JSON sidecar); refusing to overwrite it (use --force, or choose another output path)",
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn check_len(path: &Path, what: &str, len: usize, w: u32, h: u32) -> Result<()> {
@@ -165,9 +262,10 @@ pub fn write_exr_channels(path: &Path, width: u32, height: u32, channels: &[(&st
         }
         list.push(x::AnyChannel::new(*name, x::FlatSamples::F32(data.to_vec())));
     }
+    let attributes = x::LayerAttributes { software_name: x::Text::new_or_none(software_tag()), ..Default::default() };
     let layer = x::Layer::new(
         (width as usize, height as usize),
-        x::LayerAttributes::default(),
+        attributes,
         x::Encoding::SMALL_LOSSLESS,
         x::AnyChannels::sort(x::SmallVec::from_vec(list)),
     );

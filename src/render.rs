@@ -157,6 +157,7 @@ where
         .build()
         .map_err(|e| Error::invalid("render.threads", format!("{:?}", opts.threads), format!("cannot start the thread pool: {e}")))?;
     let (w, h) = (camera.grid.width_px, camera.grid.height_px);
+    crate::limits::check_film("camera.sensor (film)", w, h)?;
     let mut film = Film::new(w, h);
     let adaptive = opts.time_budget_s.is_some() || opts.target_relative_error.is_some();
     let schedule = pass_schedule(opts.spp, adaptive);

@@ -209,7 +209,7 @@ fn parse_values(scene: &Path, key: &str, v: &toml::Value) -> Result<Vec<f64>> {
                 0 => return Err(bad(scene, &format!("{key}.count"), 0, "must be ≥ 1")),
                 1 if from != to => return Err(bad(scene, &format!("{key}.count"), 1, "a single value needs from = to")),
                 1 => vec![from],
-                n => (0..n).map(|k| from + (to - from) * k as f64 / (n - 1) as f64).collect(),
+                n => { crate::limits::check_frames(&format!("sweep.{key}.count"), n as u64)?; (0..n).map(|k| from + (to - from) * k as f64 / (n - 1) as f64).collect() }
             }
         }
         other => return Err(bad(scene, key, other, "expected a list of numbers or { from = .., to = .., count = .. }")),

@@ -19,6 +19,53 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 
+/// Smallest pixel pitch accepted (mm): 1 nm, three orders of magnitude below any real sensor
+/// pixel. Without it a subnormal pitch such as 1e-320 passes "> 0" and turns pixel coordinates
+/// into ∞ (printed as `null`).
+pub const MIN_PIXEL_PITCH_MM: f64 = 1e-6;
+
+/// Check that every number of a JSON result is finite before it is printed. `serde_json` turns
+/// a non-finite f64 into `null` silently, so a `null` anywhere but under a key listed in
+/// `nullable` (where `null` means "no answer", e.g. a chief ray that cannot be traced) is an
+/// error naming the result key; the input that caused it is named in the message by `source`.
+pub fn ensure_finite(v: &Value, nullable: &[&str], source: &Path) -> Result<()> {
+    fn walk(v: &Value, path: &mut String, nullable: &[&str], source: &Path) -> Result<()> {
+        match v {
+            Value::Null if !nullable.iter().any(|n| path.starts_with(n)) => Err(Error::invalid(
+                format!("result `{path}`"),
+                "null",
+                format!("is not a finite number: the request {} gives no finite answer (an input is too large, too small or degenerate)", source.display()),
+            )),
+            Value::Number(n) if n.as_f64().is_some_and(|x| !x.is_finite()) => {
+                Err(Error::invalid(format!("result `{path}`"), n, "is not a finite number"))
+            }
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    let len = path.len();
+                    path.push_str(&format!("[{i}]"));
+                    walk(x, path, nullable, source)?;
+                    path.truncate(len);
+                }
+                Ok(())
+            }
+            Value::Object(o) => {
+                for (k, x) in o {
+                    let len = path.len();
+                    if !path.is_empty() {
+                        path.push('.');
+                    }
+                    path.push_str(k);
+                    walk(x, path, nullable, source)?;
+                    path.truncate(len);
+                }
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+    walk(v, &mut String::new(), nullable, source)
+}
+
 /// Angles or a matrix, as every pose key accepts.
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -167,6 +214,9 @@ impl SensorSpec {
     /// The pixel grid, when all three keys are given.
     pub fn grid(&self) -> Result<Option<SensorGrid>> {
         match (self.pixel_pitch_mm, self.width_px, self.height_px) {
+            (Some(p), Some(_), Some(_)) if !(p >= MIN_PIXEL_PITCH_MM) => {
+                Err(Error::invalid("sensor.pixel_pitch_mm", p, format!("must be ≥ {MIN_PIXEL_PITCH_MM:e} mm (1 nm) and finite")))
+            }
             (Some(p), Some(w), Some(h)) => SensorGrid::new(p, w, h).map(Some),
             (None, None, None) => Ok(None),
             _ => Err(Error::invalid("sensor.pixel_pitch_mm/width_px/height_px", "partial", "give all three or none")),
@@ -236,6 +286,8 @@ pub fn image_points(text: &str, source: &Path) -> Result<Value> {
         let path = resolve_relative(base_dir(source), p);
         out["traced_image_points_mm"] = json!(traced_points(&path, pivot_from_vertex(&req.lens, &lens, &path)?, &pose, &sensor, &req.points_mm)?);
     }
+    // A traced point is `null` when its chief ray cannot be traced (documented).
+    ensure_finite(&out, &["traced_image_points_mm"], source)?;
     Ok(out)
 }
 
@@ -305,7 +357,9 @@ pub fn focus(text: &str, source: &Path) -> Result<Value> {
         }
         other => return Err(Error::invalid("solve", other, "expected \"lens_tilt\" or \"sensor\"")),
     };
-    Ok(json!({ "solutions": solutions }))
+    let out = json!({ "solutions": solutions });
+    ensure_finite(&out, &[], source)?;
+    Ok(out)
 }
 
 #[derive(Deserialize)]
@@ -332,6 +386,7 @@ pub fn homography(text: &str, source: &Path) -> Result<Value> {
         let m = glam::DMat3::from_cols_array_2d(&grid.pixel_from_sensor_matrix()).transpose();
         out["homography_px"] = json!(h.in_pixels(m).transpose().to_cols_array_2d());
     }
+    ensure_finite(&out, &[], source)?;
     Ok(out)
 }
 
@@ -360,5 +415,6 @@ pub fn lens_analysis(path: &Path) -> Result<Value> {
     let mut v = serde_json::to_value(&analysis).map_err(|e| Error::parse(path, e.to_string()))?;
     v["prescription"] = json!(path.display().to_string());
     v["surfaces"] = json!(rx.surfaces.len());
+    ensure_finite(&v, &[], path)?;
     Ok(v)
 }

@@ -225,7 +225,7 @@ pub fn format_for_path(path: &Path) -> Result<PrescriptionFormat> {
 /// Read and parse a prescription file (format from the extension).
 pub fn load_prescription(path: &Path) -> Result<Prescription> {
     let format = format_for_path(path)?;
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::limits::read_text_bounded(path, crate::limits::MAX_TEXT_BYTES, "the lens prescription")?;
     parse_prescription(&text, format, path)
 }
 

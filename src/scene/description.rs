@@ -488,8 +488,14 @@ fn check_rigid(ctx: &Ctx, key: &str, m: &DMat4) -> Result<()> {
 
 /// Parse and load a scene file: geometry, lights, camera, settings.
 pub fn load_scene_file(path: &Path) -> Result<LoadedScene> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let desc: SceneToml = toml::from_str(&text).map_err(|e| Error::parse(path, format!("scene description: {e}")))?;
+    let text = crate::limits::read_text_bounded(path, crate::limits::MAX_TEXT_BYTES, "the scene file")?;
+    load_scene_text(&text, path)
+}
+
+/// [`load_scene_file`] for scene text already in memory; `path` names it and resolves relative
+/// files (the fuzzer's entry point, tests/fuzz.rs).
+pub fn load_scene_text(text: &str, path: &Path) -> Result<LoadedScene> {
+    let desc: SceneToml = toml::from_str(text).map_err(|e| Error::parse(path, format!("scene description: {e}")))?;
     let ctx = Ctx { file: path };
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
 
@@ -763,6 +769,9 @@ fn resolve_camera(ctx: &Ctx, dir: &Path, c: &CameraToml) -> Result<CameraDesc> {
     };
     let sensor_pose = pose(ctx, "camera.sensor", s.tilt_x_deg, s.tilt_y_deg, s.rotation)?;
     let pitch = ctx.positive("camera.sensor.pixel_pitch_mm", s.pixel_pitch_mm.ok_or_else(|| ctx.missing("camera.sensor.pixel_pitch_mm"))?)?;
+    if pitch < crate::cli::MIN_PIXEL_PITCH_MM {
+        return Err(ctx.bad("camera.sensor.pixel_pitch_mm", pitch, &format!("must be ≥ {:e} mm (1 nm)", crate::cli::MIN_PIXEL_PITCH_MM)));
+    }
     let width = s.width_px.ok_or_else(|| ctx.missing("camera.sensor.width_px"))?;
     let height = s.height_px.ok_or_else(|| ctx.missing("camera.sensor.height_px"))?;
     for (k, v) in [("camera.sensor.width_px", width), ("camera.sensor.height_px", height)] {
@@ -774,6 +783,8 @@ fn resolve_camera(ctx: &Ctx, dir: &Path, c: &CameraToml) -> Result<CameraDesc> {
     let w = (width as f64 / scale).round().max(1.0) as u32;
     let h = (height as f64 / scale).round().max(1.0) as u32;
     let grid = SensorGrid::new(pitch * scale, w, h).map_err(|e| ctx.wrap("camera.sensor", e))?;
+    // Refuse an impossible film before any geometry loads (issue 9).
+    crate::limits::check_film("camera.sensor.width_px x height_px (after scale)", w, h).map_err(|e| ctx.wrap("camera.sensor", e))?;
 
     let world_from_reference = match &c.placement {
         None => DMat4::IDENTITY,
@@ -878,6 +889,7 @@ pub fn pinhole_from_gltf_camera(cam: &GltfCamera, width: u32, height: u32) -> Re
         (0, h) => (((h as f64 * aspect).round() as u32).max(1), h),
         (w, h) => (w, h),
     };
+    crate::limits::check_film("--width/--height (model camera)", w, h)?;
     let f = PINHOLE_FOCAL_MM;
     let pitch = 2.0 * f * (0.5 * cam.yfov_rad).tan() / h as f64;
     let lens = PupilLens::new(f, 1.0, 0.0, 0.0, 0.0)?;

@@ -35,6 +35,7 @@
 use super::texture::{decode_texture, ColorSpace, TextureOptions};
 use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
 use crate::error::{Error, Result};
+use crate::limits;
 use glam::{DMat3, DMat4, DVec3, Vec2, Vec3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -68,9 +69,20 @@ pub struct GltfInfo {
 }
 
 /// Load a glTF/GLB file into `scene` (appending geometry, materials, textures and lights).
+/// The file must be a regular file within the format's size limit ([`crate::limits`]).
 pub fn load_gltf(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<GltfInfo> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let raw = ::gltf::Gltf::from_slice_without_validation(&bytes)
+    let is_glb = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    let max = if is_glb { limits::MAX_GLB_BYTES } else { limits::MAX_GLTF_JSON_BYTES };
+    let bytes = limits::read_file_bounded(path, max, "the glTF file")?;
+    load_gltf_bytes(&bytes, path, transform, scene)
+}
+
+/// [`load_gltf`] for bytes already in memory; `path` names them in errors and its directory
+/// resolves relative URIs. Validation order: the `gltf` crate's own (indices in range, enums),
+/// then [`check_document`] (what the crate does not check and would panic on), then the node
+/// graph ([`Loader::plan`]: a tree, and its instanced size within the memory limit).
+pub fn load_gltf_bytes(bytes: &[u8], path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<GltfInfo> {
+    let raw = ::gltf::Gltf::from_slice_without_validation(bytes)
         .map_err(|e| Error::parse(path, format!("not a valid glTF file: {e}")))?;
     for ext in raw.document.extensions_required() {
         if !SUPPORTED_REQUIRED_EXTENSIONS.contains(&ext) {
@@ -80,11 +92,13 @@ pub fn load_gltf(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> R
             ));
         }
     }
+    precheck_json(raw.document.as_json(), path)?;
     let blob = raw.blob;
     let document = ::gltf::Document::from_json(raw.document.into_json())
         .map_err(|e| Error::parse(path, format!("invalid glTF: {e}")))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let buffers = load_buffers(&document, path, &base, blob)?;
+    check_document(&document, &buffers, path)?;
     let mut loader = Loader {
         path,
         base,
@@ -98,6 +112,179 @@ pub fn load_gltf(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> R
     };
     loader.load(scene)?;
     Ok(loader.info)
+}
+
+/// Checks the `gltf` crate's own validation needs first: it indexes `accessors[POSITION]`
+/// without a bounds check (gltf-json 1.4 `mesh.rs`), so an attribute naming a missing accessor
+/// panics inside validation.
+fn precheck_json(j: &::gltf::json::Root, path: &Path) -> Result<()> {
+    for (mi, mesh) in j.meshes.iter().enumerate() {
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            for (sem, a) in &prim.attributes {
+                if a.value() >= j.accessors.len() {
+                    let name = match sem {
+                        ::gltf::json::validation::Checked::Valid(s) => s.to_string(),
+                        _ => "an invalid semantic".into(),
+                    };
+                    return Err(Error::parse(path, format!("mesh {mi}, primitive {pi}: attribute {name} refers to accessor {}, which does not exist ({} accessors)", a.value(), j.accessors.len())));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What glTF's required-attribute readers accept (the `gltf` crate reads POSITION/NORMAL as
+/// f32 VEC3 without checking and hits `unreachable!` for other index/texcoord types).
+#[derive(Clone, Copy, PartialEq)]
+enum Usage {
+    Position,
+    Normal,
+    TexCoord,
+    Indices,
+}
+
+impl Usage {
+    fn name(self) -> &'static str {
+        match self {
+            Usage::Position => "POSITION",
+            Usage::Normal => "NORMAL",
+            Usage::TexCoord => "TEXCOORD_0",
+            Usage::Indices => "indices",
+        }
+    }
+    fn accepts(self, c: ::gltf::json::accessor::ComponentType, t: ::gltf::json::accessor::Type) -> bool {
+        use ::gltf::json::accessor::{ComponentType as C, Type as T};
+        match self {
+            Usage::Position | Usage::Normal => c == C::F32 && t == T::Vec3,
+            Usage::TexCoord => matches!(c, C::F32 | C::U8 | C::U16) && t == T::Vec2,
+            Usage::Indices => matches!(c, C::U8 | C::U16 | C::U32) && t == T::Scalar,
+        }
+    }
+    fn expected(self) -> &'static str {
+        match self {
+            Usage::Position | Usage::Normal => "FLOAT VEC3",
+            Usage::TexCoord => "FLOAT, UNSIGNED_BYTE or UNSIGNED_SHORT VEC2",
+            Usage::Indices => "UNSIGNED_BYTE, UNSIGNED_SHORT or UNSIGNED_INT SCALAR",
+        }
+    }
+}
+
+/// Byte range `[offset, offset + len)` of buffer view `v`, checked against its buffer.
+fn view_range(j: &::gltf::json::Root, buffers: &[Vec<u8>], v: usize, path: &Path, what: &str) -> Result<(u64, u64, Option<u64>)> {
+    let view = j.buffer_views.get(v).ok_or_else(|| Error::parse(path, format!("{what}: buffer view {v} does not exist ({} views)", j.buffer_views.len())))?;
+    let b = view.buffer.value();
+    let data_len = buffers.get(b).map(|d| d.len() as u64).ok_or_else(|| Error::parse(path, format!("{what}: buffer view {v} refers to buffer {b}, which does not exist")))?;
+    let offset = view.byte_offset.map_or(0, |o| o.0);
+    let len = view.byte_length.0;
+    match offset.checked_add(len) {
+        Some(end) if end <= data_len => {}
+        _ => {
+            return Err(Error::parse(path, format!("{what}: buffer view {v} (byteOffset {offset}, byteLength {len}) lies outside buffer {b} ({data_len} bytes)")));
+        }
+    }
+    Ok((offset, len, view.byte_stride.map(|s| s.0 as u64)))
+}
+
+/// `count` elements of `elem` bytes at `offset` with `stride` must fit in a view of `len` bytes.
+fn check_elements(offset: u64, count: u64, elem: u64, stride: u64, len: u64, path: &Path, what: &str) -> Result<()> {
+    if stride < elem {
+        return Err(Error::parse(path, format!("{what}: byteStride {stride} is smaller than one element ({elem} bytes)")));
+    }
+    let end = count.checked_sub(1).and_then(|c| c.checked_mul(stride)).and_then(|x| x.checked_add(elem)).and_then(|x| x.checked_add(offset));
+    match end {
+        Some(e) if e <= len => Ok(()),
+        _ => Err(Error::parse(path, format!("{what}: {count} elements of {elem} bytes (stride {stride}) from byte {offset} do not fit its buffer view of {len} bytes"))),
+    }
+}
+
+/// Check one accessor we are about to read (glTF 2.0 §3.6.2): type, count, ranges, strides,
+/// sparse storage. The `gltf` crate's readers panic on each of these when wrong.
+fn check_accessor(j: &::gltf::json::Root, buffers: &[Vec<u8>], index: usize, usage: Usage, path: &Path, what: &str) -> Result<()> {
+    use ::gltf::json::validation::Checked;
+    let what = format!("{what}, {} accessor {index}", usage.name());
+    let acc = j.accessors.get(index).ok_or_else(|| Error::parse(path, format!("{what} does not exist ({} accessors)", j.accessors.len())))?;
+    let (Checked::Valid(ct), Checked::Valid(ty)) = (&acc.component_type, &acc.type_) else {
+        return Err(Error::parse(path, format!("{what}: invalid componentType or type")));
+    };
+    let (ct, ty) = (ct.0, *ty);
+    if !usage.accepts(ct, ty) {
+        return Err(Error::parse(path, format!("{what}: is {ct:?} {ty:?}, expected {}", usage.expected())));
+    }
+    let count = acc.count.0;
+    if count == 0 {
+        return Err(Error::parse(path, format!("{what}: count is 0 (glTF requires ≥ 1)")));
+    }
+    let elem = (ct.size() * ty.multiplicity()) as u64;
+    match acc.buffer_view {
+        Some(v) => {
+            let (_, len, stride) = view_range(j, buffers, v.value(), path, &what)?;
+            let offset = acc.byte_offset.map_or(0, |o| o.0);
+            check_elements(offset, count, elem, stride.unwrap_or(elem), len, path, &what)?;
+        }
+        None if acc.sparse.is_none() => {
+            return Err(Error::unsupported(path, format!("{what}: has no bufferView and no sparse storage (all-zero accessors are not supported)")));
+        }
+        None => {}
+    }
+    if let Some(sp) = &acc.sparse {
+        let sc = sp.count.0;
+        if sc == 0 || sc > count {
+            return Err(Error::parse(path, format!("{what}: sparse count {sc} must lie in 1..={count}")));
+        }
+        let Checked::Valid(ic) = &sp.indices.component_type else {
+            return Err(Error::parse(path, format!("{what}: invalid sparse index componentType")));
+        };
+        let isize = ic.0.size() as u64;
+        if !matches!(ic.0, ::gltf::json::accessor::ComponentType::U8 | ::gltf::json::accessor::ComponentType::U16 | ::gltf::json::accessor::ComponentType::U32) {
+            return Err(Error::parse(path, format!("{what}: sparse indices must be unsigned integers")));
+        }
+        let (_, len, stride) = view_range(j, buffers, sp.indices.buffer_view.value(), path, &format!("{what} sparse indices"))?;
+        check_elements(sp.indices.byte_offset.0, sc, isize, stride.unwrap_or(isize), len, path, &format!("{what} sparse indices"))?;
+        let (_, len, stride) = view_range(j, buffers, sp.values.buffer_view.value(), path, &format!("{what} sparse values"))?;
+        check_elements(sp.values.byte_offset.0, sc, elem, stride.unwrap_or(elem), len, path, &format!("{what} sparse values"))?;
+    }
+    Ok(())
+}
+
+/// Everything the `gltf` crate's validation leaves unchecked that our reads depend on: each
+/// primitive's POSITION / NORMAL / TEXCOORD_0 / indices accessors (existence, type, ranges,
+/// strides vs element size, equal attribute counts) and image buffer views.
+fn check_document(doc: &::gltf::Document, buffers: &[Vec<u8>], path: &Path) -> Result<()> {
+    use ::gltf::json::mesh::Semantic;
+    use ::gltf::json::validation::Checked;
+    let j = doc.as_json();
+    for (mi, mesh) in j.meshes.iter().enumerate() {
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            let what = format!("mesh {mi}, primitive {pi}");
+            let mut counts: Vec<(&str, u64)> = Vec::new();
+            for (sem, usage) in [(Semantic::Positions, Usage::Position), (Semantic::Normals, Usage::Normal), (Semantic::TexCoords(0), Usage::TexCoord)] {
+                if let Some(a) = prim.attributes.get(&Checked::Valid(sem)) {
+                    check_accessor(j, buffers, a.value(), usage, path, &what)?;
+                    counts.push((usage.name(), j.accessors[a.value()].count.0));
+                }
+            }
+            if let Some(i) = prim.indices {
+                check_accessor(j, buffers, i.value(), Usage::Indices, path, &what)?;
+            }
+            if let Some(&(_, n)) = counts.first() {
+                if let Some((name, c)) = counts.iter().find(|(_, c)| *c != n) {
+                    return Err(Error::parse(path, format!("{what}: {name} has {c} elements but POSITION has {n}")));
+                }
+            }
+            if let Some(m) = prim.material {
+                if m.value() >= j.materials.len() {
+                    return Err(Error::parse(path, format!("{what}: material {} does not exist", m.value())));
+                }
+            }
+        }
+    }
+    for (ii, img) in j.images.iter().enumerate() {
+        if let Some(v) = img.buffer_view {
+            view_range(j, buffers, v.value(), path, &format!("image {ii}"))?;
+        }
+    }
+    Ok(())
 }
 
 struct Loader<'a> {
@@ -118,21 +305,99 @@ struct Loader<'a> {
 const MAX_DEPTH: usize = 512;
 
 impl<'a> Loader<'a> {
+    /// Check the node graph before loading anything: glTF node hierarchies are trees (§3.5.2:
+    /// no node has two parents, no cycles, scene roots have no parent), so each node is
+    /// instanced at most once and the instanced size is bounded by the file. Then estimate the
+    /// memory of the instanced triangles and refuse over the limit. Returns the root nodes.
+    fn plan(&self, scene: &Scene) -> Result<Vec<usize>> {
+        let j = self.document.as_json();
+        let n = j.nodes.len();
+        let mut parent: Vec<Option<usize>> = vec![None; n];
+        for (i, node) in j.nodes.iter().enumerate() {
+            for c in node.children.iter().flatten() {
+                let c = c.value();
+                if c >= n {
+                    return Err(Error::parse(self.path, format!("node {i} has child {c}, which does not exist ({n} nodes)")));
+                }
+                if c == i {
+                    return Err(Error::parse(self.path, format!("node {i} is its own child (the node graph must be a tree)")));
+                }
+                if let Some(p) = parent[c] {
+                    return Err(Error::parse(self.path, format!("node {c} is a child of both node {p} and node {i} (glTF node hierarchies must be trees; a node reachable twice would be instanced twice)")));
+                }
+                parent[c] = Some(i);
+            }
+        }
+        let scene_index = j.scene.map(|s| s.value()).or(if j.scenes.is_empty() { None } else { Some(0) });
+        let roots: Vec<usize> = match scene_index {
+            Some(si) => {
+                let sc = j.scenes.get(si).ok_or_else(|| Error::parse(self.path, format!("scene {si} does not exist")))?;
+                let mut seen = vec![false; n];
+                let mut roots = Vec::with_capacity(sc.nodes.len());
+                for r in &sc.nodes {
+                    let r = r.value();
+                    if r >= n {
+                        return Err(Error::parse(self.path, format!("scene {si} lists node {r}, which does not exist ({n} nodes)")));
+                    }
+                    if let Some(p) = parent[r] {
+                        return Err(Error::parse(self.path, format!("scene {si} lists node {r} as a root, but it is a child of node {p} (it would be instanced twice)")));
+                    }
+                    if std::mem::replace(&mut seen[r], true) {
+                        return Err(Error::parse(self.path, format!("scene {si} lists node {r} twice")));
+                    }
+                    roots.push(r);
+                }
+                roots
+            }
+            None => (0..n).filter(|&i| parent[i].is_none()).collect(),
+        };
+        // Per-mesh triangle and vertex counts (accessors were checked by `check_document`).
+        let mesh_size = |m: usize| -> (u64, u64) {
+            use ::gltf::json::mesh::{Mode, Semantic};
+            use ::gltf::json::validation::Checked;
+            let mut t = 0u64;
+            let mut v = 0u64;
+            for prim in j.meshes.get(m).map(|m| m.primitives.as_slice()).unwrap_or(&[]) {
+                let nv = prim.attributes.get(&Checked::Valid(Semantic::Positions)).and_then(|a| j.accessors.get(a.value())).map_or(0, |a| a.count.0);
+                let ni = prim.indices.and_then(|a| j.accessors.get(a.value())).map_or(nv, |a| a.count.0);
+                v += nv;
+                t += match prim.mode {
+                    Checked::Valid(Mode::Triangles) => ni / 3,
+                    Checked::Valid(Mode::TriangleStrip | Mode::TriangleFan) => ni.saturating_sub(2),
+                    _ => 0,
+                };
+            }
+            (t, v)
+        };
+        let (mut tris, mut verts) = (0u64, 0u64);
+        let mut visited = vec![false; n];
+        let mut stack = roots.clone();
+        while let Some(i) = stack.pop() {
+            if std::mem::replace(&mut visited[i], true) {
+                return Err(Error::parse(self.path, format!("node {i} is reachable twice (the node graph must be a tree)")));
+            }
+            if let Some(m) = j.nodes[i].mesh {
+                let (t, v) = mesh_size(m.value());
+                tris = tris.saturating_add(t);
+                verts = verts.saturating_add(v);
+            }
+            stack.extend(j.nodes[i].children.iter().flatten().map(|c| c.value()));
+        }
+        let bytes = tris
+            .saturating_mul(limits::BYTES_PER_TRIANGLE)
+            .saturating_add(verts.saturating_mul(limits::BYTES_PER_VERTEX))
+            .saturating_add(limits::scene_bytes(scene));
+        limits::check_memory(
+            &format!("{} (mesh instances x triangles)", self.path.display()),
+            format!("{tris} triangles and {verts} vertices after instancing"),
+            bytes,
+        )?;
+        Ok(roots)
+    }
+
     fn load(&mut self, scene: &mut Scene) -> Result<()> {
         let doc = self.document;
-        let roots: Vec<::gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
-            Some(s) => s.nodes().collect(),
-            None => {
-                // No scene: every node that is nobody's child is a root.
-                let mut is_child = vec![false; doc.nodes().len()];
-                for n in doc.nodes() {
-                    for c in n.children() {
-                        is_child[c.index()] = true;
-                    }
-                }
-                doc.nodes().filter(|n| !is_child[n.index()]).collect()
-            }
-        };
+        let roots: Vec<::gltf::Node> = self.plan(scene)?.into_iter().filter_map(|i| doc.nodes().nth(i)).collect();
         let root_m = self.transform.world_from_file();
         let mut stack: Vec<(::gltf::Node, DMat4, usize)> = roots.into_iter().rev().map(|n| (n, root_m, 0)).collect();
         while let Some((node, parent_m, depth)) = stack.pop() {
@@ -226,6 +491,12 @@ impl<'a> Loader<'a> {
                 if !wp.is_finite() {
                     return Err(Error::parse(self.path, format!("{label}, primitive {}: vertex {k} is not finite", prim.index())));
                 }
+                if wp.abs().max_element() > crate::accel::MAX_COORD_MM {
+                    return Err(Error::parse(
+                        self.path,
+                        format!("{label}, primitive {}: vertex {k} at {wp:?} mm lies beyond ±{:e} mm (the BVH's representable extent)", prim.index(), crate::accel::MAX_COORD_MM),
+                    ));
+                }
                 let nrm = normals.as_ref().map(|ns| {
                     let v = normal_m * DVec3::new(ns[k][0] as f64, ns[k][1] as f64, ns[k][2] as f64);
                     let v = v.normalize_or_zero();
@@ -315,7 +586,7 @@ impl<'a> Loader<'a> {
             }
             ::gltf::image::Source::Uri { uri, .. } => {
                 let what = format!("texture image {} (`{uri}`) of {referenced_by}", image.index());
-                match read_uri(uri, &self.base, &what, self.path)? {
+                match read_uri(uri, &self.base, &what, self.path, limits::MAX_ENCODED_IMAGE_BYTES)? {
                     (bytes, Some(file)) => {
                         let n = file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
                         (bytes, file, n)
@@ -400,7 +671,7 @@ fn load_buffers(doc: &::gltf::Document, path: &Path, base: &Path, mut blob: Opti
             ::gltf::buffer::Source::Bin => blob
                 .take()
                 .ok_or_else(|| Error::parse(path, format!("buffer {} refers to the GLB binary chunk, which is missing", b.index())))?,
-            ::gltf::buffer::Source::Uri(uri) => read_uri(uri, base, &format!("buffer {} (`{uri}`) of {}", b.index(), path.display()), path)?.0,
+            ::gltf::buffer::Source::Uri(uri) => read_uri(uri, base, &format!("buffer {} (`{uri}`) of {}", b.index(), path.display()), path, limits::MAX_GLB_BYTES)?.0,
         };
         if data.len() < b.length() {
             return Err(Error::parse(path, format!("buffer {} has {} bytes, the file says {}", b.index(), data.len(), b.length())));
@@ -412,7 +683,7 @@ fn load_buffers(doc: &::gltf::Document, path: &Path, base: &Path, mut blob: Opti
 
 /// Bytes of a glTF URI: a `data:` URI (base64) or a path relative to the glTF file. Returns the
 /// file path for external files.
-fn read_uri(uri: &str, base: &Path, what: &str, gltf_path: &Path) -> Result<(Vec<u8>, Option<PathBuf>)> {
+fn read_uri(uri: &str, base: &Path, what: &str, gltf_path: &Path, max_bytes: u64) -> Result<(Vec<u8>, Option<PathBuf>)> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let Some((_, b64)) = rest.split_once(";base64,") else {
             return Err(Error::unsupported(gltf_path, format!("{what}: only base64 data URIs are supported")));
@@ -428,8 +699,7 @@ fn read_uri(uri: &str, base: &Path, what: &str, gltf_path: &Path) -> Result<(Vec
         percent_decode(uri)
     };
     let file = base.join(rel);
-    let bytes = std::fs::read(&file)
-        .map_err(|e| Error::io(&file, std::io::Error::new(e.kind(), format!("cannot read {what}: {e}"))))?;
+    let bytes = limits::read_file_bounded(&file, max_bytes, what)?;
     Ok((bytes, Some(file)))
 }
 

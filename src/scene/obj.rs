@@ -18,6 +18,7 @@
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{LoadTransform, Material, Scene, Triangle};
 use crate::error::{Error, Result};
+use crate::limits;
 use glam::{DMat3, DVec3, Vec2, Vec3};
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -30,22 +31,87 @@ pub struct ObjInfo {
     pub materials: usize,
 }
 
-/// Load an OBJ file (and its MTL libraries and textures) into `scene`.
+/// Load an OBJ file (and its MTL libraries and textures) into `scene`. The OBJ must be a regular
+/// file within [`limits::MAX_OBJ_BYTES`] (and the memory limit); MTL files within
+/// [`limits::MAX_TEXT_BYTES`].
 pub fn load_obj(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<ObjInfo> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut reader = std::io::BufReader::new(file);
+    let bytes = limits::read_file_bounded(path, limits::MAX_OBJ_BYTES, "the OBJ file")?;
+    load_obj_bytes(&bytes, path, transform, scene)
+}
+
+/// Triangles and vertices an OBJ text will produce (after fan triangulation), counted before
+/// parsing so that the memory estimate comes first.
+fn count_obj(bytes: &[u8]) -> (u64, u64) {
+    let (mut tris, mut verts) = (0u64, 0u64);
+    for line in bytes.split(|&c| c == b'\n') {
+        let mut w = line.split(|c| c.is_ascii_whitespace()).filter(|w| !w.is_empty());
+        match w.next() {
+            Some(b"f") => {
+                let n = w.count() as u64;
+                tris += n.saturating_sub(2);
+                // single_index: each face corner may become its own vertex.
+                verts += n;
+            }
+            Some(b"v") => verts += 1,
+            _ => {}
+        }
+    }
+    (tris, verts)
+}
+
+/// Make an MTL file safe for `tobj` (which panics on `Kd`/`Ka`/`Ks`/`Ke` lines with fewer than
+/// three numbers): a colour with one number is expanded to three (the MTL specification: "g and
+/// b are optional; if only r is given, g and b equal r"); with none, or two, it is an error
+/// naming the file and line.
+pub fn sanitize_mtl(text: &str, mtl: &Path) -> Result<String> {
+    let mut out = String::with_capacity(text.len() + 64);
+    for (i, line) in text.lines().enumerate() {
+        let mut words = line.split_whitespace();
+        let key = words.next();
+        if let Some(k @ ("Ka" | "Kd" | "Ks" | "Ke")) = key {
+            let vals: Vec<&str> = words.collect();
+            match vals.len() {
+                0 | 2 => {
+                    return Err(Error::parse(mtl, format!("line {}: `{k}` needs one or three numbers (r [g b]), found {}: `{}`", i + 1, vals.len(), line.trim())));
+                }
+                1 => {
+                    let v = vals[0];
+                    out.push_str(&format!("{k} {v} {v} {v}\n"));
+                    continue;
+                }
+                _ => {}
+            }
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// [`load_obj`] for bytes already in memory; `path` names them in errors and its directory
+/// resolves MTL and texture files.
+pub fn load_obj_bytes(bytes: &[u8], path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<ObjInfo> {
+    let (tris, verts) = count_obj(bytes);
+    let need = tris
+        .saturating_mul(limits::BYTES_PER_TRIANGLE)
+        .saturating_add(verts.saturating_mul(limits::BYTES_PER_VERTEX))
+        .saturating_add(limits::scene_bytes(scene));
+    limits::check_memory(&format!("{} (faces)", path.display()), format!("{tris} triangles and {verts} vertices"), need)?;
+    let mut reader = std::io::Cursor::new(bytes);
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let opts = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
-    // tobj hands us the `mtllib` name; remember which file failed so the error can name it.
-    let failed_mtl: RefCell<Option<(PathBuf, String)>> = RefCell::new(None);
+    // tobj hands us the `mtllib` name; remember what failed so the error can name the file.
+    let failed_mtl: RefCell<Option<Error>> = RefCell::new(None);
     let loader = |p: &Path| {
         let full = base.join(p);
-        match std::fs::File::open(&full) {
-            Ok(f) => tobj::load_mtl_buf(&mut std::io::BufReader::new(f)).inspect_err(|e| {
-                *failed_mtl.borrow_mut() = Some((full.clone(), e.to_string()));
+        let text = limits::read_text_bounded(&full, limits::MAX_TEXT_BYTES, &format!("the material library referenced by {}", path.display()))
+            .and_then(|t| sanitize_mtl(&t, &full));
+        match text {
+            Ok(t) => tobj::load_mtl_buf(&mut std::io::Cursor::new(t.as_bytes())).inspect_err(|e| {
+                *failed_mtl.borrow_mut() = Some(Error::parse(&full, format!("cannot parse material library referenced by {}: {e}", path.display())));
             }),
             Err(e) => {
-                *failed_mtl.borrow_mut() = Some((full.clone(), e.to_string()));
+                *failed_mtl.borrow_mut() = Some(e);
                 Err(tobj::LoadError::OpenFileFailed)
             }
         }
@@ -55,7 +121,7 @@ pub fn load_obj(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Re
         Ok(m) => m,
         Err(e) => {
             return Err(match failed_mtl.into_inner() {
-                Some((mtl, why)) => Error::io(&mtl, std::io::Error::new(std::io::ErrorKind::NotFound, format!("cannot read material library referenced by {}: {why}", path.display()))),
+                Some(err) => err,
                 None => Error::parse(path, format!("cannot load its material library: {e}")),
             })
         }
@@ -92,6 +158,9 @@ pub fn load_obj(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Re
             let wp = world.transform_point3(p);
             if !wp.is_finite() {
                 return Err(Error::parse(path, format!("object `{}`: vertex {k} is not finite", model.name)));
+            }
+            if wp.abs().max_element() > crate::accel::MAX_COORD_MM {
+                return Err(Error::parse(path, format!("object `{}`: vertex {k} at {wp:?} mm lies beyond ±{:e} mm (the BVH's representable extent)", model.name, crate::accel::MAX_COORD_MM)));
             }
             let n = has_n.then(|| {
                 let v = normal_m * DVec3::new(mesh.normals[3 * k] as f64, mesh.normals[3 * k + 1] as f64, mesh.normals[3 * k + 2] as f64);

@@ -45,11 +45,93 @@ pub fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// Whether a JPEG stream is complete: walk its marker segments (ITU-T T.81 §B.1) from SOI to
+/// EOI, skipping entropy-coded data after each SOS (where 0xFF is followed by 0x00 or a restart
+/// marker). Decoders fill a truncated scan with grey and report success; a missing EOI is how
+/// truncation shows. Walking segments (not searching bytes) keeps an EXIF thumbnail's own EOI
+/// from counting.
+pub fn jpeg_is_complete(b: &[u8]) -> bool {
+    if b.len() < 4 || b[0] != 0xFF || b[1] != 0xD8 {
+        return false;
+    }
+    let mut i = 2;
+    loop {
+        if i >= b.len() || b[i] != 0xFF {
+            return false;
+        }
+        while i < b.len() && b[i] == 0xFF {
+            i += 1; // fill bytes
+        }
+        let Some(&m) = b.get(i) else { return false };
+        i += 1;
+        match m {
+            0xD9 => return true,
+            0xD0..=0xD7 | 0x01 => continue,
+            _ => {
+                let Some(len) = b.get(i..i + 2).map(|l| u16::from_be_bytes([l[0], l[1]]) as usize) else { return false };
+                if len < 2 {
+                    return false;
+                }
+                i += len;
+                if i > b.len() {
+                    return false;
+                }
+                if m == 0xDA {
+                    loop {
+                        if i + 1 >= b.len() {
+                            return false;
+                        }
+                        if b[i] == 0xFF && b[i + 1] != 0x00 && !(0xD0..=0xD7).contains(&b[i + 1]) {
+                            break;
+                        }
+                        i += 1;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Whether a PNG stream is complete: its chunks (PNG §5.3: length, type, data, CRC) walk from
+/// the signature to an `IEND` chunk without running past the end.
+pub fn png_is_complete(b: &[u8]) -> bool {
+    const SIG: &[u8] = b"\x89PNG\r\n\x1a\n";
+    if !b.starts_with(SIG) {
+        return false;
+    }
+    let mut i = SIG.len();
+    while let Some(h) = b.get(i..i + 8) {
+        let len = u32::from_be_bytes([h[0], h[1], h[2], h[3]]) as usize;
+        if &h[4..8] == b"IEND" {
+            return true;
+        }
+        i = match i.checked_add(12).and_then(|x| x.checked_add(len)) {
+            Some(n) if n <= b.len() => n,
+            _ => return false,
+        };
+    }
+    false
+}
+
 /// Decode an encoded image (PNG or JPEG bytes). `source` names where the bytes came from
-/// (a file, or "image 3 of scene.glb") for error messages.
+/// (a file, or "image 3 of scene.glb") for error messages. Before decoding: the stream must be
+/// complete (no truncated file decoded as partly grey) and the size in its header must fit the
+/// memory limit ([`crate::limits::check_texture`]).
 pub fn decode_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOptions) -> Result<Texture> {
-    let img = image::load_from_memory(bytes)
-        .map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
+    use image::ImageFormat;
+    let format = image::guess_format(bytes).map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
+    let complete = match format {
+        ImageFormat::Png => png_is_complete(bytes),
+        ImageFormat::Jpeg => jpeg_is_complete(bytes),
+        other => return Err(Error::unsupported(source, format!("texture `{name}` is {other:?}; only PNG and JPEG textures are supported"))),
+    };
+    if !complete {
+        return Err(Error::parse(source, format!("texture `{name}`: the {format:?} data is truncated or malformed (no end marker)")));
+    }
+    let reader = || image::ImageReader::with_format(std::io::Cursor::new(bytes), format);
+    let (w, h) = reader().into_dimensions().map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
+    crate::limits::check_texture(&format!("texture `{name}` in {}", source.display()), w, h)?;
+    let img = reader().decode().map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
     let (width, height) = (img.width(), img.height());
     if width == 0 || height == 0 {
         return Err(Error::parse(source, format!("texture `{name}` has no texels ({width}x{height})")));
@@ -76,9 +158,7 @@ pub fn decode_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOpti
 /// Read and decode a texture file. `referenced_by` says who wants it (e.g.
 /// "material `Wood` in cards/king.gltf") so that a missing file can be traced to its reference.
 pub fn load_texture_file(path: &Path, referenced_by: &str, opts: TextureOptions) -> Result<Texture> {
-    let bytes = std::fs::read(path).map_err(|e| {
-        Error::io(path, std::io::Error::new(e.kind(), format!("cannot read texture referenced by {referenced_by}: {e}")))
-    })?;
+    let bytes = crate::limits::read_file_bounded(path, crate::limits::MAX_ENCODED_IMAGE_BYTES, &format!("texture referenced by {referenced_by}"))?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     decode_texture(&bytes, &name, path, opts)
 }
