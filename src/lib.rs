@@ -57,3 +57,4 @@ pub mod pipeline;
 pub mod dataset;
 pub mod fingerprint;
 pub mod sweep;
+pub mod limits;
