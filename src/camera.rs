@@ -314,7 +314,6 @@ fn sin_cos_quarter(x: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::optics::Rotation;
 
     /// The polynomial agrees with libm's sin/cos to a few ulp over the reduced range.
     #[test]
@@ -328,43 +327,6 @@ mod tests {
         }
     }
 
-    /// The per-camera affine maps give the rays of the per-ray collineation path
-    /// (`ray_in_camera` + the world transform) for a tilted m_p = 2 lens, a tilted sensor and a
-    /// rotated, translated camera. Tolerance 1e-9 relative: both are f64 evaluations of the same
-    /// formulas in a different order.
-    #[test]
-    fn affine_fast_path_matches_per_ray_collineation() {
-        let mut lens = PupilLens::default();
-        lens.pupil_magnification = 2.0;
-        lens.entrance_pupil_mm = 5.0;
-        let pose = LensPose { rotation: Rotation::from_tilts_deg(8.0, -3.0).unwrap() };
-        let sensor = SensorPose::new(lens.exit_pupil_mm + 24.6, Rotation::from_tilts_deg(5.0, 2.0).unwrap()).unwrap();
-        let grid = SensorGrid::new(0.05, 64, 48).unwrap();
-        let world = DMat4::from_rotation_translation(glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1), DVec3::new(10.0, -20.0, 300.0));
-        for radiometry in [Radiometry::Irradiance, Radiometry::Radiance] {
-            let cam = PupilCamera::new(lens, pose, sensor, grid.clone(), radiometry, world).unwrap();
-            let mut checked = 0;
-            for k in 0..2000u32 {
-                let f = |m: u32| ((k.wrapping_mul(2_654_435_761).wrapping_add(m * 40_503)) % 10_007) as f64 / 10_007.0;
-                let (col, row) = (64.0 * f(1), 48.0 * f(2));
-                let (pu, pv) = (f(3), f(4));
-                let fast = cam.generate_ray(col, row, pu, pv);
-                let s = grid.sensor_from_pixel(col, row);
-                let slow = cam.ray_in_camera(s.x, s.y, pu, pv).map(|(o, d, w)| {
-                    (world.transform_point3(o), world.transform_vector3(d).normalize(), w)
-                });
-                match (fast, slow) {
-                    (Some(a), Some((o, d, w))) => {
-                        assert!((a.origin - o).length() <= 1e-9 * o.length().max(1.0), "origin {a:?} vs {o:?}");
-                        assert!((a.direction - d).length() <= 1e-9, "direction {a:?} vs {d:?}");
-                        assert!((a.weight - w).abs() <= 1e-9 * w.abs().max(1e-12), "weight {a:?} vs {w}");
-                        checked += 1;
-                    }
-                    (None, None) => {}
-                    (a, b) => panic!("fast {a:?} vs slow {b:?}"),
-                }
-            }
-            assert!(checked > 1500, "only {checked} rays compared");
-        }
-    }
+    // The rays themselves (fast path included) are checked against an independent computation
+    // from the paper's pupil geometry in tests/camera.rs.
 }

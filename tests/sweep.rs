@@ -6,7 +6,6 @@ use glam::{DMat3, DVec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use tiltlens::dataset::{mat3_from_rows, read_exr_channels, read_manifest};
-use tiltlens::optics::homography::inter_image_homography;
 use tiltlens::optics::imaging::image_point;
 use tiltlens::optics::{LensPose, PupilLens, Rotation, SensorPose};
 use tiltlens::output::read_exr_layers;
@@ -45,10 +44,6 @@ fn rows(v: &Value) -> [[f64; 3]; 3] {
         }
     }
     r
-}
-
-fn max_abs_diff(a: &DMat3, b: &DMat3) -> f64 {
-    (*a - *b).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()))
 }
 
 #[test]
@@ -90,30 +85,62 @@ fn tiny_sweep_end_to_end() {
     let q = p * DVec3::new(0.1, 0.1, 1.0);
     assert!((q.x - 23.0).abs() < 1e-9 && (q.y - 19.0).abs() < 1e-9, "{q:?}");
 
-    // Homographies recomputed from the manifest's own poses.
+    // The manifest's homographies, checked independently of the code that wrote them: project
+    // object points at many depths with each frame's camera by Eq. 12 written out here (chief
+    // ray through the entrance pupil, leaving the exit pupil with its slope divided by m_p,
+    // intersected with the sensor plane), convert {I} → pixels by the conventions (column grows
+    // with −x_I, row with +y_I, the pivot at the centre), and require `to_reference_px` to carry
+    // each frame pixel onto the reference frame's pixel of the same object point. Pivot at the
+    // entrance pupil: exact at every depth, so the bound is f64 rounding (measured 2.6e-14 px
+    // on the 48 x 36 grid, depths 0.2–20 m; 1e-11 px leaves a factor ≈ 400), while the same check with the pivot
+    // 5 mm off the pupil misses by whole pixels (see `pivot_choice_does_not_move_the_untilted_camera`
+    // and tests/registration.rs).
     let cam = &m["camera"]["lens"];
-    let lens = PupilLens::new(
-        cam["focal_length_mm"].as_f64().unwrap(),
-        cam["pupil_magnification"].as_f64().unwrap(),
-        cam["entrance_pupil_mm"].as_f64().unwrap(),
-        cam["exit_pupil_mm"].as_f64().unwrap(),
-        cam["entrance_pupil_diameter_mm"].as_f64().unwrap(),
-    )
-    .unwrap();
-    let ref_pose = LensPose { rotation: Rotation::from_rows("ref", rows(&m["reference"]["lens_pose"]["rotation"])).unwrap() };
+    let num = |v: &Value| v.as_f64().unwrap();
+    let (de, dhe, mp) = (num(&cam["entrance_pupil_mm"]), num(&cam["exit_pupil_mm"]), num(&cam["pupil_magnification"]));
+    let pitch = num(&m["pixel_mapping"]["pixel_pitch_mm"]);
+    let cols = |r: [[f64; 3]; 3]| DMat3::from_cols(DVec3::new(r[0][0], r[1][0], r[2][0]), DVec3::new(r[0][1], r[1][1], r[2][1]), DVec3::new(r[0][2], r[1][2], r[2][2]));
+    // Eq. 12 → (pixel col, row) and the {I} point (mm) of object point x ({C}).
+    let project = |lens_rot: DMat3, sensor_mm: f64, sensor_rot: DMat3, x: DVec3| -> ((f64, f64), (f64, f64)) {
+        let v = lens_rot.transpose() * x - DVec3::new(0.0, 0.0, de);
+        let dir = lens_rot * DVec3::new(v.x / (mp * v.z), v.y / (mp * v.z), 1.0);
+        let (o, t, n) = (lens_rot * DVec3::new(0.0, 0.0, dhe), DVec3::new(0.0, 0.0, sensor_mm), sensor_rot.z_axis);
+        let p = o + dir * ((t - o).dot(n) / dir.dot(n));
+        let (xi, yi) = ((p - t).dot(sensor_rot.x_axis), (p - t).dot(sensor_rot.y_axis));
+        ((0.5 * w as f64 - xi / pitch, 0.5 * h as f64 + yi / pitch), (xi, yi))
+    };
+    let apply = |hm: &DMat3, (a, b): (f64, f64)| {
+        let q = *hm * DVec3::new(a, b, 1.0);
+        (q.x / q.z, q.y / q.z)
+    };
+    let rsp = &m["reference"]["sensor_pose"];
+    let ref_sensor = (num(&rsp["distance_mm"]), cols(rows(&rsp["rotation"])));
+    let ref_lens = cols(rows(&m["reference"]["lens_pose"]["rotation"]));
     let frames = m["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 3);
+    let mut rng = common::Rng::new(5);
+    let mut worst_px = 0.0f64;
     for f in frames {
         let sp = &f["sensor_pose"];
-        let sensor = SensorPose::new(sp["distance_mm"].as_f64().unwrap(), Rotation::from_rows("s", rows(&sp["rotation"])).unwrap()).unwrap();
-        let pose = LensPose { rotation: Rotation::from_rows("l", rows(&f["lens_pose"]["rotation"])).unwrap() };
+        let (s_mm, s_rot) = (num(&sp["distance_mm"]), cols(rows(&sp["rotation"])));
+        let l_rot = cols(rows(&f["lens_pose"]["rotation"]));
         // The tilt is about x: tilt_x equals the swept angle.
         assert!((f["lens_pose"]["tilt_x_deg"].as_f64().unwrap() - f["value"].as_f64().unwrap()).abs() < 1e-9);
-        let hh = inter_image_homography(&lens, &sensor, &pose, &ref_pose, None).unwrap();
-        let hm = mat3_from_rows(&rows(&f["homography"]["to_reference_mm"]));
-        assert!(max_abs_diff(&hh.h_mm, &hm) < 1e-12, "frame {}: {hm:?} vs {:?}", f["index"], hh.h_mm);
         let hp = mat3_from_rows(&rows(&f["homography"]["to_reference_px"]));
-        assert!(max_abs_diff(&hh.in_pixels(p), &hp) < 1e-9);
+        let hm = mat3_from_rows(&rows(&f["homography"]["to_reference_mm"]));
+        for _ in 0..200 {
+            // Depths 200 mm to 20 m, inside the 4.8 x 3.6 mm sensor's field (≈ ±5.5° x ±4°).
+            let z = -rng.range(200.0, 20000.0);
+            let x = DVec3::new(rng.range(-0.09, 0.09) * -z, rng.range(-0.065, 0.065) * -z, z);
+            let (fpx, fmm) = project(l_rot, s_mm, s_rot, x);
+            let (rpx, rmm) = project(ref_lens, ref_sensor.0, ref_sensor.1, x);
+            let (gx, gy) = apply(&hp, fpx);
+            let e = (gx - rpx.0).hypot(gy - rpx.1);
+            worst_px = worst_px.max(e);
+            assert!(e < 1e-11, "frame {}: point {x:?} maps to ({gx}, {gy}), the reference sees it at {rpx:?} ({e:e} px)", f["index"]);
+            let (gx, gy) = apply(&hm, fmm);
+            assert!((gx - rmm.0).hypot(gy - rmm.1) < 1e-11 * pitch, "frame {}: mm homography misses by {:e} mm", f["index"], (gx - rmm.0).hypot(gy - rmm.1));
+        }
         assert_eq!(f["homography"]["exact"], true);
         assert_eq!(f["complete"], true);
         assert_eq!(f["spp"], 4);
@@ -125,6 +152,7 @@ fn tiny_sweep_end_to_end() {
         assert!(out.join(f["files"]["json"].as_str().unwrap()).is_file());
         assert!(out.join(f["files"]["ground_truth"].as_str().unwrap()).is_file());
     }
+    println!("manifest homographies vs Eq. 12 written out: worst {worst_px:.2e} px");
     assert!(out.join("reference_pinhole.exr").is_file() && out.join("reference_pinhole.png").is_file());
     assert!(out.join("contact_sheet.png").is_file());
     // No temporary files left anywhere.
@@ -411,17 +439,4 @@ fn kill_and_resume_binary() {
     }
     let m = read_manifest(&out.join("manifest.json")).unwrap();
     assert!(m.complete && m.frames.iter().all(|f| f.complete));
-}
-
-/// The bundled card sweep at its quick scale, then fusion (minutes; run by hand:
-/// `cargo test --release --test sweep bundled -- --ignored --nocapture`). Writes target/cards.
-#[test]
-#[ignore]
-fn bundled_card_sweep_and_fusion() {
-    let out = root().join("target/cards");
-    let t = std::time::Instant::now();
-    let r = run_sweep(&root().join("scenes/cards/cards.toml"), &out, &SweepOptions::default()).unwrap();
-    println!("sweep: {:.1} s total, frames {:?} s", t.elapsed().as_secs_f64(), r.frame_render_s);
-    let f = tiltlens::sweep::fuse_dataset(&out, None, &tiltlens::sweep::FuseOptions::default()).unwrap();
-    println!("{}", serde_json::to_string_pretty(&f).unwrap());
 }
