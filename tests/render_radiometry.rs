@@ -1,5 +1,6 @@
 //! End-to-end radiometry of the pupil camera (issue 3, "What must be shown": an untilted
-//! white-scene render follows the analytic irradiance fall-off to 0.5 %).
+//! white-scene render follows the analytic irradiance fall-off; issue 15 tightened the 0.5 %
+//! bound to the measured accuracy, see `TOL`).
 //!
 //! Every render here goes through the real pipeline: a scene TOML written to a temp dir,
 //! `load_scene_file`, `Accel::build`, `pipeline::render_scene` (integrator + driver + film), and
@@ -116,6 +117,10 @@ const DHE_C_MM: f64 = -12.0;
 const SENSOR_MM: f64 = 36.0;
 
 fn scene_toml(radiometry: &str, lens_tilt_deg: (f64, f64), pitch_mm: f64, w: u32, h: u32, spp: u32) -> String {
+    scene_toml_seed(radiometry, lens_tilt_deg, pitch_mm, w, h, spp, 7)
+}
+
+fn scene_toml_seed(radiometry: &str, lens_tilt_deg: (f64, f64), pitch_mm: f64, w: u32, h: u32, spp: u32, seed: u64) -> String {
     format!(
         r#"# Uniform white environment, no geometry: the camera's radiometric weight alone.
 [environment]
@@ -141,7 +146,7 @@ height_px = {h}
 [render]
 spp = {spp}
 max_depth = 1
-seed = 7
+seed = {seed}
 sampler = "sobol"
 "#,
         tx = lens_tilt_deg.0,
@@ -160,6 +165,39 @@ fn render(ls: &LoadedScene) -> RenderResult {
     render_scene(&ls.scene, &accel, &ls.camera, &ls.render, false).unwrap()
 }
 
+/// Independent replicates of the same render: the Owen-scrambled Sobol' sequence with
+/// different seeds gives independent randomised-QMC estimates of each pixel, so the spread of
+/// the replicate means is an honest standard error of their average (the film's per-sample
+/// variance, which assumes independent samples, over-states the error of scrambled Sobol' by
+/// orders of magnitude). Returns per pixel (row-major) the replicate mean and its standard error,
+/// channel by channel; the first replicate's result is returned for the remaining checks.
+fn render_replicates(dir: &Path, name: &str, radiometry: &str, tilt: (f64, f64), pitch: f64, w: u32, h: u32) -> (LoadedScene, RenderResult, Vec<[(f64, f64); 3]>) {
+    let mut reps: Vec<Vec<[f64; 3]>> = Vec::new();
+    let mut first = None;
+    for k in 0..REPLICATES {
+        let ls = load(dir, &format!("{name}_{k}.toml"), &scene_toml_seed(radiometry, tilt, pitch, w, h, SPP, 1000 + k as u64));
+        let r = render(&ls);
+        assert_eq!(r.spp_taken, SPP);
+        reps.push(r.film.pixels.iter().map(|p| p.mean_rgb()).collect());
+        if first.is_none() {
+            first = Some((ls, r));
+        }
+    }
+    // Two-pass mean and variance (the replicates differ only in the 7th digit).
+    let n = REPLICATES as f64;
+    let stats = (0..(w * h) as usize)
+        .map(|i| {
+            std::array::from_fn(|c| {
+                let mean = reps.iter().map(|r| r[i][c]).sum::<f64>() / n;
+                let var = reps.iter().map(|r| (r[i][c] - mean).powi(2)).sum::<f64>() / (n - 1.0);
+                (mean, (var / n).sqrt())
+            })
+        })
+        .collect();
+    let (ls, r) = first.unwrap();
+    (ls, r, stats)
+}
+
 /// Box average over pixel (col, row) of f(sensor point in {I}), Gauss–Legendre n x n.
 fn pixel_average(ls: &LoadedScene, col: u32, row: u32, n: usize, f: impl Fn(f64, f64) -> f64) -> f64 {
     let g = gauss_legendre01(n);
@@ -173,20 +211,28 @@ fn pixel_average(ls: &LoadedScene, col: u32, row: u32, n: usize, f: impl Fn(f64,
     acc
 }
 
-/// Noise bound used by the 0.5 % tests: the film's standard error of each pixel mean (computed
-/// as for independent samples, which over-states the error of scrambled Sobol') must stay below
-/// 0.125 %, so the 0.5 % tolerance is at least 4 of these standard errors. With a/û = 1/6 and
-/// 4 mm pixels the weight's relative spread over pupil and pixel reaches σ ≈ 0.18 at the corners
-/// of the tilted case, so 32768 spp keeps every pixel's bound at ≈ 0.1 %.
+/// Accuracy and noise. Each check averages REPLICATES independent renders (different seeds, so
+/// independent Owen scramblings) of SPP samples and takes the standard error from their spread
+/// (see `render_replicates`). Measured (`--nocapture`): worst relative error 4.2e-7 untilted,
+/// 3.6e-7 tilted, 8e-9 at the centre; worst relative standard error 3.0e-7.
+/// - STD_ERR_MAX = 6e-7 (2x the worst measured standard error, room for the spread of an
+///   estimate from 8 replicates) is asserted for every pixel and channel;
+/// - TOL = 6 x STD_ERR_MAX = 3.6e-6: for a pixel at the largest allowed standard error a false
+///   alarm needs a 6σ deviation, probability 2e-9 per check in the normal approximation of the
+///   mean of 8 independent replicates (< 1e-6 over the ≈ 250 checks of this file); at the
+///   measured standard errors it is 12σ. The expected values are accurate to ≤ 1e-9 (closed
+///   form vs quadrature, asserted).
+/// - Teeth: a 0.3 % normalisation error exceeds TOL 800-fold, so it fails on every pixel.
 const SPP: u32 = 32768;
-const STD_ERR_MAX: f64 = 1.25e-3;
-const TOL: f64 = 5e-3;
+const REPLICATES: usize = 8;
+const STD_ERR_MAX: f64 = 6e-7;
+const TOL: f64 = 6.0 * STD_ERR_MAX;
 
 #[test]
-fn untilted_white_scene_follows_the_disk_pupil_falloff_within_half_a_percent() {
+fn untilted_white_scene_follows_the_disk_pupil_falloff() {
     let dir = tempfile::tempdir().unwrap();
     let (w, h, pitch) = (9u32, 7u32, 4.0);
-    let ls = load(dir.path(), "render_radiometry_untilted.toml", &scene_toml("irradiance", (0.0, 0.0), pitch, w, h, SPP));
+    let (ls, r, stats) = render_replicates(dir.path(), "render_radiometry_untilted", "irradiance", (0.0, 0.0), pitch, w, h);
     // The scene built the camera we described (so the analytic a and û apply).
     assert!((0.5 * ls.camera.lens.exit_pupil_diameter_mm() - A_MM).abs() < 1e-12);
     assert!((ls.camera.lens.exit_pupil_mm - DHE_C_MM).abs() < 1e-12);
@@ -204,8 +250,6 @@ fn untilted_white_scene_follows_the_disk_pupil_falloff_within_half_a_percent() {
         assert!((q / c - 1.0).abs() < 1e-9, "rho {rho}: quadrature {q} vs closed form {c}");
     }
 
-    let r = render(&ls);
-    assert_eq!(r.spp_taken, SPP);
     assert_eq!(r.vignetted_samples, 0);
     assert_eq!(r.invalid_samples, 0);
 
@@ -213,20 +257,19 @@ fn untilted_white_scene_follows_the_disk_pupil_falloff_within_half_a_percent() {
     for row in 0..h {
         for col in 0..w {
             let expect = pixel_average(&ls, col, row, 8, |x, y| disk_irradiance(A_MM, uh, x.hypot(y)) / e0);
-            let px = r.film.pixel(col, row);
             for c in 0..3 {
-                let got = px.mean[c];
-                let se = px.variance_of_mean(c).sqrt() / expect;
+                let (got, se) = stats[(row * w + col) as usize][c];
+                let se = se / expect;
                 worst_se = worst_se.max(se);
                 assert!(se < STD_ERR_MAX, "pixel ({col}, {row}) channel {c}: relative standard error {se:.2e}");
                 let rel = got / expect - 1.0;
                 worst = worst.max(rel.abs());
-                assert!(rel.abs() <= TOL, "pixel ({col}, {row}) channel {c}: {got:.6} vs analytic {expect:.6} ({:+.3} %)", 100.0 * rel);
+                assert!(rel.abs() <= TOL, "pixel ({col}, {row}) channel {c}: {got:.8} vs analytic {expect:.8} ({:+.2e})", rel);
             }
         }
     }
     let corner = r.film.pixel(0, 0).mean[1];
-    println!("untilted: worst |rendered/analytic − 1| = {:.4} %, worst relative standard error {:.3} %, corner value {corner:.4}", 100.0 * worst, 100.0 * worst_se);
+    println!("untilted: worst |rendered/analytic − 1| = {worst:.2e}, worst relative standard error {worst_se:.2e}, corner value {corner:.4}");
     assert!(corner < 0.8, "the fall-off at the corner ({corner}) is large enough for the test to have teeth");
 
     // The EXR written by the pipeline holds the same values (float32).
@@ -245,19 +288,15 @@ fn untilted_white_scene_follows_the_disk_pupil_falloff_within_half_a_percent() {
 #[test]
 fn image_centre_of_an_untilted_lens_is_one() {
     // A 3 x 3 image of 1 µm pixels: the centre pixel averages E/E0 over |ρ| < 0.7 µm, where it
-    // differs from 1 by < 1e-9, so the pixel must read 1.0 within 1e-3. Noise: over the pupil
-    // the weight varies as cos⁴θ (θ ≤ atan(a/û) = 9.5°, σ ≈ 1.6 %), so the independent-sample
-    // standard error at 4096 spp is ≈ 2.5e-4; it must stay below 3e-4, making the 1e-3
-    // tolerance ≥ 3.3 standard errors (and scrambled Sobol' does far better than that bound).
+    // differs from 1 by < 1e-9 (E/E0 = 1 − O(ρ²/û²)), so the replicate mean must read 1.0 within
+    // TOL, with the same standard-error reasoning as above.
     let dir = tempfile::tempdir().unwrap();
-    let ls = load(dir.path(), "render_radiometry_centre.toml", &scene_toml("irradiance", (0.0, 0.0), 0.001, 3, 3, 4096));
-    let r = render(&ls);
-    let px = r.film.pixel(1, 1);
-    let se = px.variance_of_mean(1).sqrt();
-    println!("centre pixel {:.7} (standard error {se:.1e})", px.mean[1]);
-    assert!(se < 3e-4, "standard error {se}");
+    let (_, _, stats) = render_replicates(dir.path(), "render_radiometry_centre", "irradiance", (0.0, 0.0), 0.001, 3, 3);
     for c in 0..3 {
-        assert!((px.mean[c] - 1.0).abs() < 1e-3, "centre channel {c}: {}", px.mean[c]);
+        let (m, se) = stats[4][c];
+        println!("centre pixel channel {c}: {m:.9} (standard error {se:.1e})");
+        assert!(se < STD_ERR_MAX, "standard error {se}");
+        assert!((m - 1.0).abs() < TOL, "centre channel {c}: {m}");
     }
 }
 
@@ -285,14 +324,22 @@ fn tilted_lens_changes_the_irradiance_field_as_the_pupil_integral_predicts() {
     let (tx, ty) = (20.0f64, -12.0f64);
     let dir = tempfile::tempdir().unwrap();
     let (w, h, pitch) = (9u32, 7u32, 4.0);
-    let ls = load(dir.path(), "render_radiometry_tilted.toml", &scene_toml("irradiance", (tx, ty), pitch, w, h, SPP));
+    let (ls, r, stats) = render_replicates(dir.path(), "render_radiometry_tilted", "irradiance", (tx, ty), pitch, w, h);
     let rot = DMat3::from_rotation_x(-tx.to_radians()) * DMat3::from_rotation_y(ty.to_radians());
     let disk = Disk { centre: rot.z_axis * DHE_C_MM, frame: rot, radius: A_MM };
     let uh = SENSOR_MM - DHE_C_MM;
     let e0 = PI * A_MM * A_MM / (A_MM * A_MM + uh * uh);
     let radial = gauss_legendre01(16);
+    // The expected values' own accuracy: the corner pixel with a finer quadrature (8 x 8 over
+    // the pixel, 24 x 96 over the pupil) agrees to 1e-9 (asserted), far below the tolerance.
+    {
+        let fine_radial = gauss_legendre01(24);
+        let coarse = pixel_average(&ls, 0, 0, 5, |x, y| disk_irradiance_quadrature(&disk, DVec3::new(x, y, SENSOR_MM), DVec3::Z, &radial, 48) / e0);
+        let fine = pixel_average(&ls, 0, 0, 8, |x, y| disk_irradiance_quadrature(&disk, DVec3::new(x, y, SENSOR_MM), DVec3::Z, &fine_radial, 96) / e0);
+        println!("tilted: corner pixel quadrature {coarse:.12} vs finer {fine:.12}");
+        assert!((coarse / fine - 1.0).abs() < 1e-9, "{coarse} vs {fine}");
+    }
 
-    let r = render(&ls);
     assert_eq!(r.vignetted_samples, 0);
     let mut expected = vec![0.0; (w * h) as usize];
     let (mut worst, mut worst_se) = (0.0f64, 0.0f64);
@@ -302,13 +349,13 @@ fn tilted_lens_changes_the_irradiance_field_as_the_pupil_integral_predicts() {
                 disk_irradiance_quadrature(&disk, DVec3::new(x, y, SENSOR_MM), DVec3::Z, &radial, 48) / e0
             });
             expected[(row * w + col) as usize] = expect;
-            let px = r.film.pixel(col, row);
-            let se = px.variance_of_mean(1).sqrt() / expect;
+            let (got, se) = stats[(row * w + col) as usize][1];
+            let se = se / expect;
             worst_se = worst_se.max(se);
             assert!(se < STD_ERR_MAX, "pixel ({col}, {row}): relative standard error {se:.2e}");
-            let rel = px.mean[1] / expect - 1.0;
+            let rel = got / expect - 1.0;
             worst = worst.max(rel.abs());
-            assert!(rel.abs() <= TOL, "pixel ({col}, {row}): {:.6} vs quadrature {expect:.6} ({:+.3} %)", px.mean[1], 100.0 * rel);
+            assert!(rel.abs() <= TOL, "pixel ({col}, {row}): {got:.8} vs quadrature {expect:.8} ({rel:+.2e})");
         }
     }
     // Teeth: the tilt must change the field well beyond the tolerance — compare with the
@@ -323,9 +370,7 @@ fn tilted_lens_changes_the_irradiance_field_as_the_pupil_integral_predicts() {
     let top = r.film.pixel(w / 2, 0).mean[1];
     let bottom = r.film.pixel(w / 2, h - 1).mean[1];
     println!(
-        "tilted ({tx}°, {ty}°): worst |rendered/quadrature − 1| = {:.4} %, worst relative standard error {:.3} %, largest change vs untilted {:.1} %, top/bottom {top:.4}/{bottom:.4}",
-        100.0 * worst,
-        100.0 * worst_se,
+        "tilted ({tx}°, {ty}°): worst |rendered/quadrature − 1| = {worst:.2e}, worst relative standard error {worst_se:.2e}, largest change vs untilted {:.1} %, top/bottom {top:.4}/{bottom:.4}",
         100.0 * max_change
     );
     assert!(max_change > 6.0 * TOL, "the tilt changes the field by {max_change}: too little for the test to discriminate");
