@@ -9,6 +9,12 @@
 //!   the object plane under the lens collineation) for tilted ideal lenses and object planes;
 //! - inter-image mapping between lens poses: depth-independent (a homography) when the lens
 //!   pivots about its entrance pupil, parallax when it does not.
+//!
+//! Bounds (issue 15): the measured value (printed with `--nocapture`) times a stated margin,
+//! 10x for the exact cases (deterministic f64: room for another compiler or platform, not for
+//! noise); the real-lens figures quoted in the README are asserted within ±5 % (deterministic,
+//! so the band only absorbs platform rounding of 1e-7-mm quantities and small retuning of the
+//! ray aiming).
 
 use glam::{DMat3, DVec2, DVec3};
 use std::path::{Path, PathBuf};
@@ -109,18 +115,21 @@ fn eq12_matches_traced_chief_rays_through_ideal_lenses() {
         let traced = intersect_sensor(&exit, &sensor).unwrap();
         let model = image_point(&lens, &LensPose { rotation: rot }, &sensor, x).unwrap();
         let err = (model - traced).length();
-        // Tolerance 1e-9 mm up to 100 mm from the sensor pivot, relative 1e-11 beyond (roundoff
-        // grows with the coordinates involved).
+        // Roundoff grows with the coordinates involved: error scaled by max(1, |image| / 100 mm).
+        // Measured worst scaled error 7.3e-12 mm; bound 10x, rounded up.
         let scale = (traced.length() / 100.0).max(1.0);
         max_err = max_err.max(err / scale);
         max_abs = max_abs.max(err);
-        assert!(err <= 1e-9 * scale, "case {n_cases}: model {model:?} traced {traced:?} err {err:e}");
+        assert!(err <= 7.5e-11 * scale, "case {n_cases}: model {model:?} traced {traced:?} err {err:e}");
         n_cases += 1;
     }
     println!(
         "Eq. 12 vs traced chief rays: {n_cases} cases, m_p in [{:.3}, {:.3}], max |error| {max_abs:.3e} mm, max scaled error {max_err:.3e} mm",
         mp_range.0, mp_range.1
     );
+    // The README's figure: max 4.7e-11 mm (measured 4.700e-11); bound 10x.
+    assert!(max_abs < 4.7e-10, "max |error| {max_abs:e} mm");
+    assert!(mp_range.0 < 0.25 && mp_range.1 > 4.5, "m_p range {mp_range:?}");
 }
 
 /// Real spherical lenses: model (paraxial pupils) vs traced chief rays, by field angle.
@@ -157,6 +166,35 @@ fn eq12_error_for_real_lenses_vanishes_with_field_angle() {
         for w in errs.windows(2) {
             assert!(w[0].0 <= w[1].0 * 1.05 + 1e-13, "{file}: error not decreasing with field angle: {errs:?}");
         }
+        // The README's figures (0.25° → 16°), each within ±5 % (see the module docs).
+        let quoted = match (file, lens_tilt) {
+            ("dgauss_50mm.dat", (0.0, 0.0)) => Some((3.8e-7f64, 1.2e-1f64)),
+            ("telephoto_250mm.dat", _) => Some((1.4e-5, 5.5)),
+            ("wide_22mm.dat", _) => Some((9.4e-8, 2.3e-2)),
+            _ => None,
+        };
+        if let Some((q0, q16)) = quoted {
+            for (got, q, deg) in [(errs[0].0, q0, 0.25), (errs[6].0, q16, 16.0)] {
+                // The quoted figures have two digits: ±5 % of the value plus half a unit of the
+                // last digit of the quotation.
+                let band = 0.05 * q + 0.5 * 10f64.powf(q.log10().floor() - 1.0);
+                assert!((got - q).abs() <= band, "{file} at {deg}°: {got:.3e} mm, README quotes {q:e} mm");
+            }
+        }
+        // "Error ∝ field³": the least-squares slope of log error against log angle. Over
+        // 0.25°–2° (third order dominant) measured 2.998–3.002 for every lens; asserted 3 ± 0.02
+        // (10x). Over the full 0.25°–16° higher orders add: measured 2.990–3.074 (telephoto
+        // highest); asserted 3 ± 0.15 (2x the largest departure).
+        let slope = |range: std::ops::Range<usize>| {
+            let pts: Vec<(f64, f64)> = range.map(|k| (angles_deg[k].ln(), errs[k].0.ln())).collect();
+            let n = pts.len() as f64;
+            let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+            pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>()
+        };
+        let (p_small, p_all) = (slope(0..4), slope(0..7));
+        println!("{file} lens tilt {lens_tilt:?}: fitted exponent {p_small:.4} (0.25°–2°), {p_all:.4} (0.25°–16°)");
+        assert!((p_small - 3.0).abs() <= 0.02, "{file}: exponent {p_small} over 0.25°–2°");
+        assert!((p_all - 3.0).abs() <= 0.15, "{file}: exponent {p_all} over 0.25°–16°");
         // Third-order behaviour: distortion and pupil aberration are relative errors ∝ θ²; a
         // catalogue lens has well under 10 % of them at 16°, so at 0.5° the relative error is
         // below 10 % × (0.5/16)² ≈ 1e-4.
@@ -201,8 +239,8 @@ fn traced_best_focus_distance_matches_eq13_for_untilted_lenses() {
             let err = (r.sensor.distance_mm - model).abs();
             println!("{file} z_o {z_o}: traced best focus {:.12} mm, Eq. 13 {:.12} mm, |Δ| {err:.2e}, rms {:.2e}", r.sensor.distance_mm, model, r.rms_mm);
             // The ideal lens focuses exactly; golden section stops at a 1e-13 relative bracket
-            // and the V-shaped merit is resolved to roundoff (~1e-12 mm): allow 1e-9 mm.
-            assert!(err < 1e-9, "{file}: {err:e}");
+            // (≈ 3e-12 mm here). Measured ≤ 2.9e-13 mm; bound 3e-12 (10x, and the bracket).
+            assert!(err < 3e-12, "{file}: {err:e}");
         }
     }
 }
@@ -248,11 +286,13 @@ fn traced_best_focus_sensor_matches_collineation_for_tilted_lenses_and_planes() 
         let api = sensor_in_focus(&lens, &LensPose { rotation: rot }, &object).unwrap();
         let (dz_api, dn_api) = ((api.distance_mm - r.sensor.distance_mm).abs(), api.normal().cross(r.sensor.normal()).length());
         println!("    optics::focus::sensor_in_focus vs traced: |Δz| {dz_api:.2e} mm, sin(normal angle) {dn_api:.2e}");
-        assert!(dz_api < 1e-8 && dn_api < 1e-9, "{file}: sensor_in_focus differs: {dz_api:e} {dn_api:e}");
-        // Exact imaging: the optimum is a zero-RMS plane, found to roundoff.
-        assert!(dz < 1e-8, "{file}: Δz {dz:e}");
-        assert!(dn < 1e-9, "{file}: normal angle {dn:e}");
-        assert!(r.rms_mm < 1e-9);
+        // Exact imaging: the optimum is a zero-RMS plane, found to roundoff. Measured (README):
+        // |Δz| ≤ 1.4e-14 mm, normal angles ≤ 4.5e-15 rad, rms ≤ 3.8e-15 mm (API vs traced: ≤
+        // 1.4e-14 mm, 1.6e-15); bounds 10x.
+        assert!(dz_api < 1.5e-13 && dn_api < 5e-14, "{file}: sensor_in_focus differs: {dz_api:e} {dn_api:e}");
+        assert!(dz < 1.5e-13, "{file}: Δz {dz:e}");
+        assert!(dn < 5e-14, "{file}: normal angle {dn:e}");
+        assert!(r.rms_mm < 4e-14, "{file}: rms {:e}", r.rms_mm);
     }
 }
 
@@ -277,7 +317,7 @@ fn traced_best_lens_tilt_focuses_a_tilted_plane_as_the_model_predicts() {
         let dn = n_model.cross(DVec3::Z).length();
         let dz = (z_model - r.sensor.distance_mm).abs();
         println!(
-            "{file}: traced lens tilts ({:.9}°, {:.9}°), sensor z {:.9}; model image plane z {:.9}, normal off z by {dn:.2e} rad; rms {:.2e}",
+            "{file}: traced lens tilts ({:.9}°, {:.9}°), sensor z {:.9}; model image plane z {:.9} (|Δz| {dz:.2e} mm), normal off z by {dn:.2e} rad; rms {:.2e}",
             r.lens_tilts_rad.0.to_degrees(),
             r.lens_tilts_rad.1.to_degrees(),
             r.sensor.distance_mm,
@@ -296,8 +336,10 @@ fn traced_best_lens_tilt_focuses_a_tilted_plane_as_the_model_predicts() {
             })
             .fold((f64::INFINITY, f64::INFINITY), |a, b| if b.0 < a.0 { b } else { a });
         println!("    optics::focus::lens_tilts_in_focus: {} solutions; nearest to traced: |Δtilt| {:.2e} rad, |Δz| {:.2e} mm", sols.len(), best.0, best.1);
-        assert!(best.0 < 1e-7 && best.1 < 1e-7, "{file}: no lens_tilts_in_focus solution matches the traced one: {best:?}");
-        assert!(dn < 1e-8 && dz < 1e-7, "{file}: dn {dn:e} dz {dz:e}");
+        // Measured (README "3e-15 rad"): |Δtilt| ≤ 3.0e-15 rad, |Δz| ≤ 7.1e-15 mm, normal ≤ 3.1e-15
+        // rad, model-vs-traced plane distance ≤ 1.1e-14 mm; bounds 10x.
+        assert!(best.0 < 3e-14 && best.1 < 7e-14, "{file}: no lens_tilts_in_focus solution matches the traced one: {best:?}");
+        assert!(dn < 3e-14 && dz < 1.1e-13, "{file}: dn {dn:e} dz {dz:e}");
     }
 }
 
@@ -369,9 +411,10 @@ fn pose_change_maps_images_by_one_homography_only_when_pivoting_at_the_entrance_
         let far_err = (0..dirs.len()).map(|i| (apply(&h, far_from[i]) - far_to[i]).length()).fold(0.0, f64::max);
         println!("pivot EP{off:+} mm: homography from near points: max error near {near_err:.3e} mm, far {far_err:.3e} mm");
         // Within one depth plane, a lens-pose change is always a plane-to-plane collineation.
-        assert!(near_err < 1e-9, "near {near_err:e}");
+        // Measured 2.8e-15 / 1.7e-14 mm (near), 2.7e-15 mm (far, pivot at the EP); bounds 10x.
+        assert!(near_err < 1.7e-13, "near {near_err:e}");
         if expect_depth_independent {
-            assert!(far_err < 1e-9, "pivot at the EP must be depth independent: far {far_err:e}");
+            assert!(far_err < 2.7e-14, "pivot at the EP must be depth independent: far {far_err:e}");
         } else {
             // Parallax: 5 mm of pivot offset shifts the centre of projection; the traced images
             // of two depths disagree by many pixels (≫ 1 µm).
@@ -428,9 +471,11 @@ fn eq20_eq21_and_alpha_of_beta_match_traced_focus() {
                 t.lens_tilts_rad.0.to_degrees(),
                 t.lens_tilts_rad.1
             );
-            assert!(dz < 1e-8, "Eq. 20: {dz:e}");
-            assert!(r.rms_mm < 1e-9, "Eq. 21 plane not in focus: rms {:e}", r.rms_mm);
-            assert!(d_root < 1e-8 && t.lens_tilts_rad.1.abs() < 1e-9, "α(β): {d_root:e}");
+            // Measured (README "≤ 6e-13 mm"): |Δ| ≤ 6.1e-13 mm, rms ≤ 8.0e-14 mm, nearest root
+            // ≤ 1.4e-14 rad, stray y tilt ≤ 2.4e-15 rad; bounds 10x.
+            assert!(dz < 6.1e-12, "Eq. 20: {dz:e}");
+            assert!(r.rms_mm < 8e-13, "Eq. 21 plane not in focus: rms {:e}", r.rms_mm);
+            assert!(d_root < 1.4e-13 && t.lens_tilts_rad.1.abs() < 2.4e-14, "α(β): {d_root:e}");
         }
     }
 }
@@ -464,11 +509,14 @@ fn optics_homography_and_eq22_map_traced_images_between_lens_poses() {
             errs.push(e);
         }
         println!("optics::homography, pivot EP{off:+} mm (depth independent: {}): max error at depth 600 mm {:.3e} mm, at 2500 mm {:.3e} mm", h.depth_independent, errs[0], errs[1]);
-        assert!(errs[0] < 1e-9, "{errs:?}");
+        // Measured (README): 2.1e-15 / 2.8e-15 mm at the EP; 4.4e-15 mm on the registration plane
+        // and 2.62e-2 mm of parallax at 2500 mm off it. Bounds 10x for the exact ones; the
+        // parallax (a deterministic geometric figure) within ±5 % of the quoted 2.6e-2 mm.
+        assert!(errs[0] < 4.4e-14, "{errs:?}");
         if off == 0.0 {
-            assert!(h.depth_independent && errs[1] < 1e-9, "{errs:?}");
+            assert!(h.depth_independent && errs[1] < 2.8e-14, "{errs:?}");
         } else {
-            assert!(!h.depth_independent && errs[1] > 1e-3, "expected parallax: {errs:?}");
+            assert!(!h.depth_independent && (errs[1] / 2.6e-2 - 1.0).abs() <= 0.05, "expected 2.6e-2 mm of parallax: {errs:?}");
             assert!(inter_image_homography(&lens, &sensor, &rot(tf), &rot(tt), None).is_err());
         }
     }
@@ -491,6 +539,7 @@ fn optics_homography_and_eq22_map_traced_images_between_lens_poses() {
             }
         }
         println!("Eq. 22, α {alpha_deg}°: max error vs traced images {worst:.3e} mm");
-        assert!(worst < 1e-9, "Eq. 22: {worst:e}");
+        // Measured ≤ 1.8e-15 mm (README); bound 10x.
+        assert!(worst < 1.8e-14, "Eq. 22: {worst:e}");
     }
 }
