@@ -252,15 +252,14 @@ fn obj_from_blender_matches_the_gltf_export() {
 }
 
 #[test]
-fn pybullet_duck_obj_if_cached() {
-    // pybullet_data/duck.obj (+ duck.mtl, duckCM.png) is 265 kB, too big to commit; run
-    // tests/data/fetch_pybullet_duck.sh to cache it under target/test-assets.
+#[ignore = "needs pybullet_data's duck under target/test-assets: run tests/data/fetch_pybullet_duck.sh (downloads the 100 MB pybullet wheel), then `cargo test --release --test loaders pybullet -- --ignored`"]
+fn pybullet_duck_obj() {
+    // pybullet_data/duck.obj (+ duck.mtl, duckCM.png) is 265 kB, too big to commit, and the
+    // wheel it comes from is too big to download in every test run. When run (--ignored), a
+    // missing asset is a failure, not a silent pass.
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/test-assets/pybullet_data");
     let obj = dir.join("duck.obj");
-    if !obj.exists() {
-        eprintln!("skipping: {} not cached (tests/data/fetch_pybullet_duck.sh)", obj.display());
-        return;
-    }
+    assert!(obj.is_file(), "{} is not cached: run tests/data/fetch_pybullet_duck.sh first", obj.display());
     // Count the faces and their corners from the text ourselves.
     let text = std::fs::read_to_string(&obj).unwrap();
     let tris: usize = text.lines().filter(|l| l.starts_with("f ")).map(|l| l.split_whitespace().count() - 3).sum();

@@ -1,6 +1,6 @@
 #!/bin/sh
 # Cache pybullet_data's duck (duck.obj, duck.mtl, duckCM.png; 265 kB, not committed) under
-# target/test-assets/ for the optional test `pybullet_duck_obj_if_cached` in tests/loaders.rs.
+# target/test-assets/ for the ignored test `pybullet_duck_obj` in tests/loaders.rs (run it with --ignored).
 # Downloads the pybullet wheel (about 100 MB) with pip and unzips only those files; pybullet
 # itself is not installed.
 set -eu
