@@ -125,14 +125,85 @@ fn warp_error(src_w: u32, src_h: u32, h: DMat3, r: Resampler, ws: &[Wave], margi
     (max_e, (sum2 / n as f64).sqrt())
 }
 
-// Worst-case interpolation error of one unit-amplitude sinusoid with |ν| ≤ 0.1 cycles/px along
-// an axis, max over ν ≤ 0.1 and offsets t of |Σ_k w_k(t) e^{2πiν(k−t)} − 1| (the kernels'
-// frequency responses, evaluated by an independent script from Keys 1981 eq. 15 and the
-// Lanczos-3 definition): bilinear 0.0489, Keys 0.00443, Lanczos-3 0.00628. Separable 2-D:
+// Worst-case interpolation error of one unit-amplitude sinusoid with |ν| ≤ ν_max cycles/px
+// along an axis: max over ν ≤ ν_max and sub-pixel offsets t of |Σ_k w_k(t) e^{2πiν(k−t)} − 1|,
+// the kernel's frequency response against the ideal one, evaluated here (`kernel_error`) from
+// the kernels' definitions: the tent, Keys 1981 eq. 15 with a = −1/2, and Lanczos-3
+// (sinc(x) sinc(x/3), |x| < 3, weights renormalised to sum 1 as the warp does). Separable 2-D:
 // |H_x H_y − 1| ≤ 2e + e². Patterns below have Σ amplitudes = 1, so these bound the max error.
-const E1_BILINEAR: f64 = 0.0489;
-const E1_KEYS: f64 = 0.00443;
-const E1_LANCZOS: f64 = 0.00628;
+// (Issue 15: these numbers used to come from an uncommitted script; they are now computed in
+// the test and printed: bilinear 0.0489, Keys 0.00443, Lanczos-3 0.00629 at ν_max = 0.1.)
+
+/// The kernel weight at distance `x` (pixels), written from the definitions above.
+fn kernel_def(r: Resampler, x: f64) -> f64 {
+    let a = x.abs();
+    match r {
+        Resampler::Bilinear => (1.0 - a).max(0.0),
+        Resampler::Bicubic => match a {
+            a if a < 1.0 => (1.5 * a - 2.5) * a * a + 1.0,
+            a if a < 2.0 => ((-0.5 * a + 2.5) * a - 4.0) * a + 2.0,
+            _ => 0.0,
+        },
+        Resampler::Lanczos3 => match a {
+            0.0 => 1.0,
+            a if a < 3.0 => {
+                let pa = PI * a;
+                (pa.sin() / pa) * ((pa / 3.0).sin() / (pa / 3.0))
+            }
+            _ => 0.0,
+        },
+    }
+}
+
+/// Weights of the taps k = −2 … 3 (sample positions k, the point at t ∈ [0, 1)), normalised.
+fn weights(r: Resampler, t: f64) -> Vec<(f64, f64)> {
+    let w: Vec<(f64, f64)> = (-2..=3).map(|k| (k as f64, kernel_def(r, t - k as f64))).collect();
+    let sum: f64 = w.iter().map(|p| p.1).sum();
+    w.into_iter().map(|(k, v)| (k, v / sum)).collect()
+}
+
+/// e(ν_max) = max over ν ∈ [0, ν_max], t ∈ [0, 1] (401 x 401 grid, both ends included) of
+/// |H(ν, t) − 1|. The error varies smoothly with ν and t: a 4x finer grid (1601²) gives the same
+/// printed values to 5 digits (checked when this was written).
+fn kernel_error(r: Resampler, nu_max: f64) -> f64 {
+    let mut worst = 0.0f64;
+    for i in 0..=400 {
+        let nu = nu_max * i as f64 / 400.0;
+        for j in 0..=400 {
+            let t = j as f64 / 400.0;
+            let (mut re, mut im) = (0.0, 0.0);
+            for (k, w) in weights(r, t) {
+                let ph = TAU * nu * (k - t);
+                re += w * ph.cos();
+                im += w * ph.sin();
+            }
+            worst = worst.max((re - 1.0).hypot(im));
+        }
+    }
+    worst
+}
+
+/// The kernel's L1 norm per axis, max over t of Σ |w_k(t)| (how much it can amplify an error).
+fn kernel_l1(r: Resampler) -> f64 {
+    (0..=400).map(|j| weights(r, j as f64 / 400.0).iter().map(|p| p.1.abs()).sum::<f64>()).fold(0.0, f64::max)
+}
+
+#[test]
+fn kernel_error_constants_from_their_definitions() {
+    // Closed-form checks of the evaluation itself: the tent at t = 1/2 has H = cos(πν), so its
+    // error at ν = 0.1 is 1 − cos(0.1π) = 0.04894; Keys at t = 1/2 has weights (−1, 9, 9, −1)/16.
+    assert!((kernel_error(Resampler::Bilinear, 0.1) - (1.0 - (0.1 * PI).cos())).abs() < 1e-12);
+    let keys_half: Vec<f64> = weights(Resampler::Bicubic, 0.5).iter().map(|p| p.1).collect();
+    for (w, e) in keys_half.iter().zip([0.0, -1.0 / 16.0, 9.0 / 16.0, 9.0 / 16.0, -1.0 / 16.0, 0.0]) {
+        assert!((w - e).abs() < 1e-15, "{keys_half:?}");
+    }
+    let e = [Resampler::Bilinear, Resampler::Bicubic, Resampler::Lanczos3].map(|r| kernel_error(r, 0.1));
+    println!("kernel errors at 0.1 c/px: bilinear {:.5}, Keys {:.5}, Lanczos-3 {:.5}; at 0.105: Keys {:.5}, Lanczos-3 {:.5}; L1 Keys {:.4}, Lanczos-3 {:.4}",
+        e[0], e[1], e[2], kernel_error(Resampler::Bicubic, 0.105), kernel_error(Resampler::Lanczos3, 0.105), kernel_l1(Resampler::Bicubic), kernel_l1(Resampler::Lanczos3));
+    // Sanity of the ranking the warp tests rely on: Keys and Lanczos-3 are ≥ 7x better than the tent.
+    assert!(e[1] * 7.0 < e[0] && e[2] * 7.0 < e[0], "{e:?}");
+}
+
 fn bound_2d(e: f64) -> f64 {
     2.0 * e + e * e + 1e-5 // + f32 rounding
 }
@@ -172,7 +243,7 @@ fn warp_matches_analytic_pattern_within_kernel_bound() {
     for (name, h) in cases {
         let mut rms = [0.0; 3];
         for (i, (r, e1)) in
-            [(Resampler::Bilinear, E1_BILINEAR), (Resampler::Bicubic, E1_KEYS), (Resampler::Lanczos3, E1_LANCZOS)]
+            [Resampler::Bilinear, Resampler::Bicubic, Resampler::Lanczos3].map(|r| (r, kernel_error(r, 0.1)))
                 .into_iter()
                 .enumerate()
         {
@@ -190,12 +261,13 @@ fn warp_matches_analytic_pattern_within_kernel_bound() {
 fn warp_then_inverse_recovers_interior() {
     // Similarity (Eq. 22 shape), so the intermediate image is again a sum of sinusoids, at
     // frequencies ≤ 0.1 / 0.985 < 0.105 c/px. Bound: first warp ≤ b(0.1); second warp
-    // interpolates that error with kernel L1 norm L (Keys 1.25, Lanczos 1.543 per axis) and the
-    // exact part with error ≤ b(0.105) (e1 at 0.105: Keys 0.00519, Lanczos 0.00628).
+    // interpolates that error with kernel L1 norm L per axis (`kernel_l1`: Keys 1.25, Lanczos-3
+    // 1.543) and the exact part with error ≤ b(0.105) (`kernel_error` at 0.105).
     let ws = waves(11, 16, 0.02, 0.1, 1.0);
     let h = rows([[0.985, 0.0, 1.3], [0.0, 0.985, 3.7], [0.0, 0.0, 1.0]]);
     let src = image_of(96, 80, |x, y| pattern(&ws, x, y, 0.0));
-    for (r, e1, e1b, l1) in [(Resampler::Bicubic, E1_KEYS, 0.00519, 1.25), (Resampler::Lanczos3, E1_LANCZOS, 0.00628, 1.543)] {
+    for r in [Resampler::Bicubic, Resampler::Lanczos3] {
+        let (e1, e1b, l1) = (kernel_error(r, 0.1), kernel_error(r, 0.105), kernel_l1(r));
         let bound = bound_2d(e1) * l1 * l1 + bound_2d(e1b);
         let (mid, _) = warp_homography(&src, h, 96, 80, r).unwrap();
         let (back, cov) = warp_homography(&mid, h.inverse(), 96, 80, r).unwrap();
