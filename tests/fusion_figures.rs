@@ -1,7 +1,7 @@
 //! The README's fusion figures, asserted (issue 15): the bundled card sweep
 //! (`scenes/cards/cards.toml`, the paper's §4.B experiment) rendered through the library
 //! (`sweep::run_sweep`), fused (`sweep::fuse_dataset`, argmax and Laplacian pyramid), and
-//! compared with the pinhole reference and with the paper's Zemax stack in `../shared/zemax-stack/`.
+//! compared with the pinhole reference and with the paper's Zemax stack in `reference/zemax-stack/`.
 //!
 //! CI settings (one render, shared by every assertion): the default quick scale (845 x 700, the
 //! Zemax grid) at 8 spp per frame instead of the scene's 64, so the file runs in well under 90 s
@@ -89,10 +89,10 @@ fn argmax(v: &[f64]) -> usize {
 #[test]
 fn bundled_card_sweep_fusion_and_zemax_figures() {
     // The Zemax stack must be there: CI has `../shared`; a missing folder is a failure, not a skip.
-    let zemax = root().join("../shared/zemax-stack");
+    let zemax = root().join("reference/zemax-stack");
     assert!(
         zemax.join("frame_000.png").is_file(),
-        "{} is missing: the Zemax comparison needs the paper's stack (../shared/zemax-stack/frame_000..012.png next to the repository)",
+        "{} is missing: the Zemax comparison needs the paper's stack (reference/zemax-stack/frame_000..012.png next to the repository)",
         zemax.display()
     );
 
