@@ -198,7 +198,7 @@ fn render(a: RenderArgs) -> Result<()> {
         "result": tiltlens::pipeline::render_summary(&result),
         "exr_channels": "R,G,B (+ Z: depth mm, P.x/P.y/P.z, N.x/N.y/N.z, variance.R/G/B when requested)",
     });
-    tiltlens::pipeline::write_render(&exr, &result, &layers, &sidecar)?;
+    tiltlens::pipeline::write_render_exposed(&exr, &result, &layers, &sidecar, ls.exposure.as_ref())?;
     if !a.quiet {
         eprintln!(
             "tiltlens: wrote {} ({} spp, {:.2} s, estimated relative error {:.4})",

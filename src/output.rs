@@ -292,6 +292,16 @@ pub fn write_png_srgb(path: &Path, image: &Image) -> Result<()> {
     })
 }
 
+/// Write an exposed PNG preview: the linear image times `exposure_scale` (the factor from
+/// scene::photometry — manual `[camera.exposure]` or automatic), then [`write_png_srgb`]. The
+/// image itself (what goes into the EXR) is not changed.
+pub fn write_png_preview(path: &Path, image: &Image, exposure_scale: f64) -> Result<()> {
+    if !(exposure_scale.is_finite() && exposure_scale > 0.0) {
+        return Err(Error::invalid(format!("{}: exposure scale", path.display()), exposure_scale, "must be finite and > 0"));
+    }
+    write_png_srgb(path, &crate::scene::photometry::scaled_image(image, exposure_scale))
+}
+
 /// Write pretty-printed JSON (with a trailing newline).
 pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     write_atomic(path, |out| {

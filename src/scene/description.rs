@@ -69,6 +69,13 @@
 //! height_px = 2800
 //! scale = 1.0                    # width/height divided by it (rounded), pitch multiplied:
 //!                                # the same field of view, quicker runs
+//! [camera.exposure]              # optional (scene::photometry): the PNG (and, if asked, the EXR)
+//! ev100 = 12.0                   # exposure value at ISO 100, OR
+//! # iso = 100.0                  # ISO speed and exposure time (s), with the lens's f-number:
+//! # shutter_s = 0.01             # EV100 = log2(N² / t · 100 / S)
+//! apply_to_exr = false           # default false: EXR stays scene-referred, only the PNG is
+//!                                # scaled by 683 / (1.2 · 2^EV100); without this table the PNG
+//!                                # gets an automatic exposure (99th-percentile luminance → 0.9)
 //! [camera.placement]             # optional rigid transform of the lens reference frame into the
 //! position_mm = [0, 0, 0]        # world: the reference point's position, looking at
 //! look_at_mm = [0, 0, -1000]     # look_at_mm (the untilted axis points from it towards the
@@ -101,6 +108,7 @@
 
 use super::gltf::{load_gltf, GltfCamera, GLTF_MM_PER_UNIT};
 use super::obj::load_obj;
+use super::photometry::{ev100_from_settings, Exposure};
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
 use crate::camera::{PupilCamera, Radiometry};
@@ -252,6 +260,8 @@ pub struct LoadedScene {
     pub sweep: Option<toml::Value>,
     /// The scene (or model) file.
     pub path: PathBuf,
+    /// `[camera.exposure]`, if given (otherwise PNG previews are auto-exposed).
+    pub exposure: Option<Exposure>,
 }
 
 /// Default image size for [`load_model_as_scene`].
@@ -348,6 +358,16 @@ struct CameraToml {
     lens: LensToml,
     sensor: SensorToml,
     placement: Option<PlacementToml>,
+    exposure: Option<ExposureToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExposureToml {
+    ev100: Option<f64>,
+    iso: Option<f64>,
+    shutter_s: Option<f64>,
+    apply_to_exr: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -504,6 +524,10 @@ pub fn load_scene_file(path: &Path) -> Result<LoadedScene> {
         Some(c) => Some(resolve_camera(&ctx, &dir, c)?),
         None => None,
     };
+    let exposure = match (desc.camera.as_ref().and_then(|c| c.exposure.as_ref()), &camera_desc) {
+        (Some(e), Some(cd)) => Some(resolve_exposure(&ctx, e, &cd.lens)?),
+        _ => None,
+    };
 
     let mut scene = Scene::default();
     let mut gltf_camera: Option<GltfCamera> = None;
@@ -532,7 +556,30 @@ pub fn load_scene_file(path: &Path) -> Result<LoadedScene> {
         },
     };
     let camera = build_camera(&camera_desc).map_err(|e| ctx.wrap("camera", e))?;
-    Ok(LoadedScene { scene, camera, camera_desc, render: desc.render, output, sweep: desc.sweep, path: path.to_path_buf() })
+    Ok(LoadedScene { scene, camera, camera_desc, render: desc.render, output, sweep: desc.sweep, path: path.to_path_buf(), exposure })
+}
+
+/// `[camera.exposure]`: `ev100`, or `iso` + `shutter_s` with the lens's f-number (see
+/// scene::photometry for the relation and the factor it gives).
+fn resolve_exposure(ctx: &Ctx, e: &ExposureToml, lens: &PupilLens) -> Result<Exposure> {
+    let apply_to_exr = e.apply_to_exr.unwrap_or(false);
+    match (e.ev100, e.iso, e.shutter_s) {
+        (Some(ev), None, None) => Ok(Exposure { ev100: ctx.finite("camera.exposure.ev100", ev)?, iso: None, shutter_s: None, f_number: None, apply_to_exr }),
+        (Some(ev), _, _) => Err(ctx.bad("camera.exposure.ev100", ev, "give either ev100 or iso + shutter_s, not both")),
+        (None, None, None) => Err(ctx.missing("camera.exposure.ev100 (or camera.exposure.iso + camera.exposure.shutter_s)")),
+        (None, Some(_), None) => Err(ctx.missing("camera.exposure.shutter_s (iso needs it)")),
+        (None, None, Some(_)) => Err(ctx.missing("camera.exposure.iso (shutter_s needs it)")),
+        (None, Some(iso), Some(t)) => {
+            let iso = ctx.positive("camera.exposure.iso", iso)?;
+            let t = ctx.positive("camera.exposure.shutter_s", t)?;
+            let n = lens.f_number();
+            if lens.is_pinhole() || !(n.is_finite() && n > 0.0) {
+                return Err(ctx.bad("camera.exposure.iso", iso, "iso + shutter_s need the lens's f-number, and a pinhole has none (give ev100 instead)"));
+            }
+            let ev100 = ev100_from_settings(n, t, iso);
+            Ok(Exposure { ev100: ctx.finite("camera.exposure (EV100 from iso, shutter_s, f-number)", ev100)?, iso: Some(iso), shutter_s: Some(t), f_number: Some(n), apply_to_exr })
+        }
+    }
 }
 
 fn validate_render(ctx: &Ctx, r: &RenderSettings) -> Result<()> {
@@ -934,6 +981,7 @@ pub fn load_model_as_scene(path: &Path, width: u32, height: u32) -> Result<Loade
         output: OutputSettings { path: path.with_extension("exr"), layers: Vec::new() },
         sweep: None,
         path: path.to_path_buf(),
+        exposure: None,
     })
 }
 

@@ -16,12 +16,16 @@
 //!   (NEAREST → nearest, otherwise bilinear). Not applied: `KHR_texture_transform` (a file
 //!   that *requires* it is rejected, see below) and `texCoord` > 0 (TEXCOORD_0 is used). A primitive without a material gets the glTF
 //!   default material as diffuse grey 0.8, single-sided;
-//! - `KHR_lights_punctual`: point and spot intensities are in candela (lm/sr), directional in
-//!   lux (lm/m²), each times the light's `color`. Our convention (scene/mod.rs) is irradiance
-//!   I cosθ / r² with r in mm, so point/spot intensities are multiplied by `mm_per_unit²`
-//!   (10⁶ for metres); directional irradiance is unchanged. `range` is ignored (the spec allows
-//!   it to be ignored; inverse-square fall-off is physical). A spot's cone angles are kept
-//!   (glTF: full intensity inside the inner cone, smooth fall-off to the outer cone);
+//! - `KHR_lights_punctual`: point and spot intensities are luminous intensity in candela
+//!   (lm/sr), directional illuminance in lux (lm/m²), each times the light's linear `color`.
+//!   They are converted to the renderer's radiometric units on load
+//!   ([`super::photometry`]: `color × intensity / 683 lm/W`, colour not normalised; what
+//!   Blender's exporter writes is stated there). Our convention (scene/mod.rs) is irradiance
+//!   I cosθ / r² with r in mm, so point/spot intensities (W/sr) are then multiplied by
+//!   `mm_per_unit²` (10⁶ for metres); directional irradiance (W/m²) has no length scale. `range`
+//!   is ignored (the spec allows it to be ignored; inverse-square fall-off is physical). A
+//!   spot's cone angles are kept (glTF: full intensity inside the inner cone, smooth fall-off to
+//!   the outer cone);
 //! - the first perspective camera in node order, as [`GltfCamera`] (the glTF camera looks down
 //!   its local −z with +y up, which is exactly our frame {C}).
 //!
@@ -333,12 +337,18 @@ impl<'a> Loader<'a> {
     fn load_light(&mut self, light: &::gltf::khr_lights_punctual::Light, node: &::gltf::Node, m: &DMat4, scene: &mut Scene) -> Result<()> {
         use ::gltf::khr_lights_punctual::Kind;
         let label = light.name().map(|n| format!("light `{n}`")).unwrap_or_else(|| format!("light {}", light.index()));
-        let c = light.color();
-        let i = light.intensity();
-        let rgb = [c[0] * i, c[1] * i, c[2] * i];
-        if rgb.iter().any(|x| !x.is_finite() || *x < 0.0) {
-            return Err(Error::invalid(format!("{label} (node {}) in {}", node_label(node), self.path.display()), format!("{rgb:?}"), "colour × intensity must be finite and ≥ 0"));
+        let c = light.color().map(f64::from);
+        let i = light.intensity() as f64;
+        // Photometric (cd or lux) → radiometric (W/sr or W/m²), see scene::photometry.
+        let rgb64 = super::photometry::photometric_rgb_to_radiometric(c, i);
+        if rgb64.iter().any(|x| !x.is_finite() || *x < 0.0) {
+            return Err(Error::invalid(
+                format!("{label} (node {}) in {}", node_label(node), self.path.display()),
+                format!("color {c:?} × intensity {i}"),
+                "colour × intensity must be finite and ≥ 0",
+            ));
         }
+        let rgb = rgb64.map(|x| x as f32);
         let s2 = (self.transform.mm_per_unit * self.transform.mm_per_unit) as f32;
         let position = m.transform_point3(DVec3::ZERO).as_vec3();
         let direction = m.transform_vector3(DVec3::NEG_Z).normalize_or_zero().as_vec3();

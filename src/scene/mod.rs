@@ -110,6 +110,7 @@ pub struct Scene {
 pub mod description;
 pub mod gltf;
 pub mod obj;
+pub mod photometry;
 pub mod texture;
 
 /// How a model file's coordinates become world millimetres: `world = placement_mm · (mm_per_unit · p)`.
