@@ -143,14 +143,16 @@ fn glb_with_embedded_texture_lights_emission_camera_and_hierarchy() {
     let tri = s.triangles.iter().find(|t| child_vertices.contains(&(t.v[0] as usize))).unwrap();
     assert!(!s.materials[tri.material as usize].two_sided);
 
-    // Lights (RAW export: glTF intensity = Blender energy); candela × (1000 mm/m)².
+    // Lights (RAW export: glTF intensity = Blender energy, read as cd / lux). KHR_lights_punctual
+    // is photometric: cd / 683 lm/W = W/sr, then × (1000 mm/m)² for point/spot; lux / 683 = W/m².
+    const K: f32 = 683.0;
     assert_eq!(s.lights.len(), 3);
     let mut seen = 0;
     for l in &s.lights {
         match l {
             Light::Point { position, intensity } => {
                 assert!(approx_v(*position, blender_to_mm([1.0, -2.0, 3.0]), 1e-2));
-                assert!(close3(*intensity, [100e6, 50e6, 25e6], 1.0), "{intensity:?}");
+                assert!(close3(*intensity, [100e6 / K, 50e6 / K, 25e6 / K], 1.0), "{intensity:?}");
                 seen |= 1;
             }
             Light::Spot { position, direction, intensity, inner_cone_rad, outer_cone_rad } => {
@@ -158,7 +160,7 @@ fn glb_with_embedded_texture_lights_emission_camera_and_hierarchy() {
                 // Blender Rx(30°)·(0, 0, −1) = (0, sin 30°, −cos 30°) → glTF (0, −cos 30°, −sin 30°).
                 let c = 30f32.to_radians();
                 assert!(approx_v(*direction, Vec3::new(0.0, -c.cos(), -c.sin()), 1e-6), "{direction:?}");
-                assert!(close3(*intensity, [50e6; 3], 1.0));
+                assert!(close3(*intensity, [50e6 / K; 3], 1.0));
                 assert!((outer_cone_rad - 30f32.to_radians()).abs() < 1e-6);
                 assert!((inner_cone_rad - 22.5f32.to_radians()).abs() < 1e-6);
                 seen |= 2;
@@ -167,7 +169,7 @@ fn glb_with_embedded_texture_lights_emission_camera_and_hierarchy() {
                 // Blender Ry(45°)·(0, 0, −1) = (−sin 45°, 0, −cos 45°) → glTF (−sin 45°, −cos 45°, 0).
                 let h = std::f32::consts::FRAC_1_SQRT_2;
                 assert!(approx_v(*direction, Vec3::new(-h, -h, 0.0), 1e-6), "{direction:?}");
-                assert!(close3(*irradiance, [3.0; 3], 1e-6), "lux: no length scaling");
+                assert!(close3(*irradiance, [3.0 / K; 3], 1e-6), "lux: no length scaling");
                 seen |= 4;
             }
         }
@@ -186,11 +188,12 @@ fn glb_with_embedded_texture_lights_emission_camera_and_hierarchy() {
 
 #[test]
 fn unit_scale_and_placement_apply_to_geometry_and_lights() {
-    // In metres (mm_per_unit = 1): positions are the file's numbers, candela unscaled.
+    // In metres (mm_per_unit = 1): positions are the file's numbers, candela / 683 (W/sr) without
+    // a length factor.
     let (s, _) = load(&data("scene.glb"), 1.0);
     let point = s.lights.iter().find_map(|l| if let Light::Point { position, intensity } = l { Some((*position, *intensity)) } else { None }).unwrap();
     assert!(approx_v(point.0, Vec3::new(1.0, 3.0, 2.0), 1e-6));
-    assert!(close3(point.1, [100.0, 50.0, 25.0], 1e-4));
+    assert!(close3(point.1, [100.0 / 683.0, 50.0 / 683.0, 25.0 / 683.0], 1e-6));
 
     // Placement: translate (0, 0, −1000) mm after the unit scale.
     let mut s = Scene::default();
