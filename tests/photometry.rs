@@ -476,3 +476,56 @@ fn blender_scene_floor_radiance_matches_the_closed_form() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Photometric keys in the TOML scene's [[light]] entries.
+
+fn with_light(light: &str) -> String {
+    small_scene("").replace("[[light]]\ntype = \"point\"\nposition_mm = [200, 300, -200]\nintensity = [3e5, 3e5, 3e5]", light)
+}
+
+#[test]
+fn toml_lights_accept_candela_and_lux_with_the_gltf_conversion() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = with_light(
+        "[[light]]\ntype = \"point\"\nposition_mm = [0, 0, 0]\nintensity_cd = 1000\ncolor = [0.5, 1, 0.25]\n\
+         [[light]]\ntype = \"spot\"\nposition_mm = [0, 0, 0]\ndirection = [0, -1, 0]\nintensity_cd = 200\n\
+         [[light]]\ntype = \"directional\"\ndirection = [0, -1, 0]\nilluminance_lux = 2000\n\
+         [[light]]\ntype = \"point\"\nposition_mm = [0, 0, 0]\nintensity = [7, 8, 9]\n",
+    );
+    let ls = load_toml(dir.path(), "photometric.toml", &text).unwrap();
+    let l = &ls.scene.lights;
+    // cd / 683 = W/sr, × (1000 mm/m)²: the scene's intensity / r_mm² is then W/m².
+    let Light::Point { intensity, .. } = &l[0] else { panic!("{l:?}") };
+    for (c, colour) in [0.5, 1.0, 0.25].iter().enumerate() {
+        assert!(rel(intensity[c] as f64, colour * 1000.0 / K_LM_PER_W * 1e6) < 1e-6, "{intensity:?}");
+    }
+    let Light::Spot { intensity, .. } = &l[1] else { panic!("{l:?}") };
+    assert!(rel(intensity[0] as f64, 200.0 / K_LM_PER_W * 1e6) < 1e-6, "white by default");
+    let Light::Directional { irradiance, .. } = &l[2] else { panic!("{l:?}") };
+    assert!(rel(irradiance[1] as f64, 2000.0 / K_LM_PER_W) < 1e-6, "lux: no length factor");
+    assert_eq!(l[3], Light::Point { position: glam::Vec3::ZERO, intensity: [7.0, 8.0, 9.0] }, "radiometric as given");
+}
+
+#[test]
+fn toml_photometric_light_errors_name_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = "[[light]]\ntype = \"point\"\nposition_mm = [0, 0, 0]\n";
+    let d = "[[light]]\ntype = \"directional\"\ndirection = [0, -1, 0]\n";
+    let cases = [
+        (format!("{p}intensity = [1, 1, 1]\nintensity_cd = 5"), "light[0].intensity_cd", "not both"),
+        (format!("{p}illuminance_lux = 5"), "light[0].illuminance_lux", "point"),
+        (format!("{d}intensity_cd = 5"), "light[0].intensity_cd", "directional"),
+        (format!("{p}intensity = [1, 1, 1]\ncolor = [1, 0, 0]"), "light[0].color", "intensity_cd"),
+        (format!("{p}intensity_cd = -5"), "light[0].intensity_cd", "≥ 0"),
+        (format!("{p}intensity_cd = inf"), "light[0].intensity_cd", "finite"),
+        (format!("{p}intensity_cd = 5\ncolor = [1, -1, 0]"), "light[0].color[1]", "≥ 0"),
+        (p.to_string(), "light[0].intensity", "intensity_cd"),
+    ];
+    for (i, (light, key, why)) in cases.iter().enumerate() {
+        let name = format!("bad_light_{i}.toml");
+        let e = load_toml(dir.path(), &name, &with_light(light)).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(key) && msg.contains(why) && msg.contains(&name), "case {i}: {msg}");
+    }
+}

@@ -34,8 +34,12 @@
 //! type = "point"                 # "point" | "spot" | "directional"
 //! position_mm = [0, 500, 0]      # point, spot
 //! direction = [0, -1, 0]         # spot, directional: the direction light travels
-//! intensity = [1e6, 1e6, 1e6]    # point/spot: irradiance I cosθ / r² (r in mm);
-//!                                # directional: irradiance on a surface facing it
+//! intensity = [1e6, 1e6, 1e6]    # radiometric RGB. point/spot: irradiance I cosθ / r² (r in
+//!                                # mm) in W/m², so I = 10⁶ × radiant intensity in W/sr;
+//!                                # directional: irradiance (W/m²) on a surface facing it. OR
+//! # intensity_cd = 1000.0        # point/spot: luminous intensity (cd), OR
+//! # illuminance_lux = 2000.0     # directional: illuminance (lux), each × color (default
+//! # color = [1, 1, 1]            # white) and ÷ 683 lm/W (scene::photometry)
 //! inner_cone_deg = 0.0           # spot (glTF defaults 0 and 45)
 //! outer_cone_deg = 45.0
 //!
@@ -338,7 +342,12 @@ struct LightToml {
     kind: LightType,
     position_mm: Option<[f64; 3]>,
     direction: Option<[f64; 3]>,
-    intensity: [f64; 3],
+    intensity: Option<[f64; 3]>,
+    /// Photometric alternatives to `intensity` (scene::photometry): point/spot in candela,
+    /// directional in lux, times `color` (default white).
+    intensity_cd: Option<f64>,
+    illuminance_lux: Option<f64>,
+    color: Option<[f64; 3]>,
     inner_cone_deg: Option<f64>,
     outer_cone_deg: Option<f64>,
 }
@@ -694,9 +703,44 @@ fn add_quad(ctx: &Ctx, dir: &Path, i: usize, q: &QuadToml, scene: &mut Scene) ->
     Ok(())
 }
 
+/// A `[[light]]`'s radiometric RGB: `intensity` as given (point/spot W·mm²/(sr·m²), i.e.
+/// irradiance I cosθ / r² in W/m² with r in mm; directional W/m²), or the photometric
+/// `intensity_cd` (point/spot) / `illuminance_lux` (directional) × `color`, converted as glTF's
+/// are (÷ 683 lm/W; point/spot × 10⁶ mm²/m²).
+fn light_intensity(ctx: &Ctx, i: usize, l: &LightToml) -> Result<[f32; 3]> {
+    use super::photometry::{photometric_rgb_to_radiometric, MM2_PER_M2};
+    let key = |k: &str| format!("light[{i}].{k}");
+    let (photometric, wrong) = match l.kind {
+        LightType::Directional => (("illuminance_lux", l.illuminance_lux), ("intensity_cd", l.intensity_cd)),
+        LightType::Point | LightType::Spot => (("intensity_cd", l.intensity_cd), ("illuminance_lux", l.illuminance_lux)),
+    };
+    if let Some(v) = wrong.1 {
+        return Err(ctx.bad(&key(wrong.0), v, &format!("not for a {:?} light (use {})", l.kind, photometric.0).to_lowercase()));
+    }
+    match (l.intensity, photometric.1) {
+        (Some(_), Some(v)) => Err(ctx.bad(&key(photometric.0), v, "give either intensity (radiometric RGB) or the photometric key, not both")),
+        (None, None) => Err(ctx.missing(&format!("{} (or {})", key("intensity"), key(photometric.0)))),
+        (Some(rgb), None) => {
+            if let Some(c) = l.color {
+                return Err(ctx.bad(&key("color"), format!("{c:?}"), "goes with intensity_cd / illuminance_lux (intensity is already RGB)"));
+            }
+            ctx.color(&key("intensity"), rgb)
+        }
+        (None, Some(v)) => {
+            let v = ctx.finite(&key(photometric.0), v)?;
+            if v < 0.0 {
+                return Err(ctx.bad(&key(photometric.0), v, "must be ≥ 0"));
+            }
+            let color = ctx.color(&key("color"), l.color.unwrap_or([1.0; 3]))?.map(f64::from);
+            let length = if l.kind == LightType::Directional { 1.0 } else { MM2_PER_M2 };
+            Ok(photometric_rgb_to_radiometric(color, v).map(|x| (x * length) as f32))
+        }
+    }
+}
+
 fn resolve_light(ctx: &Ctx, i: usize, l: &LightToml) -> Result<Light> {
     let key = |k: &str| format!("light[{i}].{k}");
-    let intensity = ctx.color(&key("intensity"), l.intensity)?;
+    let intensity = light_intensity(ctx, i, l)?;
     let need = |v: Option<[f64; 3]>, k: &str| v.ok_or_else(|| ctx.missing(&key(k)));
     Ok(match l.kind {
         LightType::Point => Light::Point { position: ctx.vec3(&key("position_mm"), need(l.position_mm, "position_mm")?)?.as_vec3(), intensity },
