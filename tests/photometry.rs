@@ -529,3 +529,28 @@ fn toml_photometric_light_errors_name_the_key() {
         assert!(msg.contains(key) && msg.contains(why) && msg.contains(&name), "case {i}: {msg}");
     }
 }
+
+#[test]
+fn mitsuba_export_carries_the_converted_radiometric_light_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let ls = floor_probe(dir.path(), "export.toml", 0.0, 1);
+    let out = dir.path().join("export");
+    tiltlens::mitsuba_export::export_scene(&ls.scene, &ls.camera, 1, 1, &out).unwrap();
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scene.json")).unwrap()).unwrap();
+    let lights = doc["lights"].as_array().unwrap();
+    let four_pi = 4.0 * std::f64::consts::PI;
+    let mut seen = 0;
+    for l in lights {
+        let (key, expected) = match l["type"].as_str().unwrap() {
+            // Mitsuba's point/spot `intensity` with lengths in mm: W/sr × 10⁶ (Blender's watts / 4π).
+            "point" => ("intensity", BULB_W / four_pi * 1e6),
+            "spot" => ("intensity", SPOT_W / four_pi * 1e6),
+            "directional" => ("irradiance", SUN_W_PER_M2),
+            other => panic!("{other}"),
+        };
+        let v = l[key][0].as_f64().unwrap();
+        assert!(rel(v, expected) < 1e-6, "{l}: {v} vs {expected}");
+        seen += 1;
+    }
+    assert_eq!(seen, 3);
+}
