@@ -458,8 +458,12 @@ fn blender_scene_floor_radiance_matches_the_closed_form() {
         let r = render(&ls);
         let expected = FLOOR_ALBEDO / PI * e; // Lambertian radiance, W/(m²·sr)
         let px = r.film.pixel(0, 0);
+        // The value checked is the one in the EXR the pipeline writes (auto exposure: unscaled).
+        let exr = dir.path().join(format!("probe_{x_m}.exr"));
+        write_render(&exr, &r, &[], &serde_json::json!({})).unwrap();
+        let rgb = read_exr_layers(&exr).unwrap().rgb.get(0, 0);
         for c in 0..3 {
-            let got = px.mean[c];
+            let got = rgb[c] as f64;
             let se = px.variance_of_mean(c).sqrt() / expected;
             let err = got / expected - 1.0;
             println!("floor ({x_m}, 0) m channel {c}: {got:.5} vs closed form {expected:.5} ({:+.4} %, relative standard error {:.4} %)", 100.0 * err, 100.0 * se);

@@ -81,7 +81,10 @@ impl Material {
 }
 
 /// A punctual or distant light. Intensities in the scene's radiometric units with lengths in mm:
-/// a point light of intensity I gives irradiance I cosθ / r² at distance r (mm).
+/// a point light of intensity I gives irradiance I cosθ / r² at distance r (mm), in W/m² (so I is
+/// 10⁶ × the radiant intensity in W/sr); directional irradiance is W/m². Photometric inputs
+/// (glTF candela/lux, TOML `intensity_cd`/`illuminance_lux`) are converted on load
+/// (`photometry`, 683 lm/W).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Light {
     Point { position: Vec3, intensity: [f32; 3] },
