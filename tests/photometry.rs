@@ -124,6 +124,14 @@ fn negative_or_non_finite_photometric_intensity_is_an_error_naming_the_light_and
     let msg = e.to_string();
     assert!(matches!(e, Error::InvalidParameter { .. }), "{e:?}");
     assert!(msg.contains("`Bad`") && msg.contains("lights.gltf") && msg.contains("-5"), "{msg}");
+    // 1e36 cd is finite in the file (f32) but 1e36 / 683 × 10⁶ overflows f32.
+    let p = lights_gltf(
+        dir.path(),
+        r#"{"type": "point", "intensity": 1e36, "name": "Huge"}, {"type": "point"}, {"type": "point"}"#,
+        r#"{"extensions": {"KHR_lights_punctual": {"light": 0}}}, {}, {}"#,
+    );
+    let msg = load_gltf(&p, &LoadTransform::new(MM_PER_M), &mut Scene::default()).unwrap_err().to_string();
+    assert!(msg.contains("`Huge`") && msg.contains("overflow"), "{msg}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -525,6 +533,7 @@ fn toml_photometric_light_errors_name_the_key() {
         (format!("{p}intensity_cd = inf"), "light[0].intensity_cd", "finite"),
         (format!("{p}intensity_cd = 5\ncolor = [1, -1, 0]"), "light[0].color[1]", "≥ 0"),
         (p.to_string(), "light[0].intensity", "intensity_cd"),
+        (format!("{p}intensity_cd = 1e300"), "light[0].intensity_cd", "overflows"),
     ];
     for (i, (light, key, why)) in cases.iter().enumerate() {
         let name = format!("bad_light_{i}.toml");

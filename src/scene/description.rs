@@ -733,7 +733,11 @@ fn light_intensity(ctx: &Ctx, i: usize, l: &LightToml) -> Result<[f32; 3]> {
             }
             let color = ctx.color(&key("color"), l.color.unwrap_or([1.0; 3]))?.map(f64::from);
             let length = if l.kind == LightType::Directional { 1.0 } else { MM2_PER_M2 };
-            Ok(photometric_rgb_to_radiometric(color, v).map(|x| (x * length) as f32))
+            let rgb = photometric_rgb_to_radiometric(color, v).map(|x| (x * length) as f32);
+            if rgb.iter().any(|x| !x.is_finite()) {
+                return Err(ctx.bad(&key(photometric.0), v, "too large: the converted intensity overflows single precision"));
+            }
+            Ok(rgb)
         }
     }
 }

@@ -350,6 +350,15 @@ impl<'a> Loader<'a> {
         }
         let rgb = rgb64.map(|x| x as f32);
         let s2 = (self.transform.mm_per_unit * self.transform.mm_per_unit) as f32;
+        // The f32 scene values (point/spot after the length scale) must not overflow.
+        let scaled = if matches!(light.kind(), Kind::Directional) { rgb } else { rgb.map(|x| x * s2) };
+        if scaled.iter().any(|x| !x.is_finite()) {
+            return Err(Error::invalid(
+                format!("{label} (node {}) in {}", node_label(node), self.path.display()),
+                format!("color {c:?} × intensity {i}"),
+                "too large: the converted intensity overflows single precision",
+            ));
+        }
         let position = m.transform_point3(DVec3::ZERO).as_vec3();
         let direction = m.transform_vector3(DVec3::NEG_Z).normalize_or_zero().as_vec3();
         if direction == Vec3::ZERO && !matches!(light.kind(), Kind::Point) {
