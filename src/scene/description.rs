@@ -34,8 +34,12 @@
 //! type = "point"                 # "point" | "spot" | "directional"
 //! position_mm = [0, 500, 0]      # point, spot
 //! direction = [0, -1, 0]         # spot, directional: the direction light travels
-//! intensity = [1e6, 1e6, 1e6]    # point/spot: irradiance I cosθ / r² (r in mm);
-//!                                # directional: irradiance on a surface facing it
+//! intensity = [1e6, 1e6, 1e6]    # radiometric RGB. point/spot: irradiance I cosθ / r² (r in
+//!                                # mm) in W/m², so I = 10⁶ × radiant intensity in W/sr;
+//!                                # directional: irradiance (W/m²) on a surface facing it. OR
+//! # intensity_cd = 1000.0        # point/spot: luminous intensity (cd), OR
+//! # illuminance_lux = 2000.0     # directional: illuminance (lux), each × color (default
+//! # color = [1, 1, 1]            # white) and ÷ 683 lm/W (scene::photometry)
 //! inner_cone_deg = 0.0           # spot (glTF defaults 0 and 45)
 //! outer_cone_deg = 45.0
 //!
@@ -69,6 +73,13 @@
 //! height_px = 2800
 //! scale = 1.0                    # width/height divided by it (rounded), pitch multiplied:
 //!                                # the same field of view, quicker runs
+//! [camera.exposure]              # optional (scene::photometry): the PNG (and, if asked, the EXR)
+//! ev100 = 12.0                   # exposure value at ISO 100, OR
+//! # iso = 100.0                  # ISO speed and exposure time (s), with the lens's f-number:
+//! # shutter_s = 0.01             # EV100 = log2(N² / t · 100 / S)
+//! apply_to_exr = false           # default false: EXR stays scene-referred, only the PNG is
+//!                                # scaled by 683 / (1.2 · 2^EV100); without this table the PNG
+//!                                # gets an automatic exposure (99th-percentile luminance → 0.9)
 //! [camera.placement]             # optional rigid transform of the lens reference frame into the
 //! position_mm = [0, 0, 0]        # world: the reference point's position, looking at
 //! look_at_mm = [0, 0, -1000]     # look_at_mm (the untilted axis points from it towards the
@@ -101,6 +112,7 @@
 
 use super::gltf::{load_gltf, GltfCamera, GLTF_MM_PER_UNIT};
 use super::obj::load_obj;
+use super::photometry::{ev100_from_settings, Exposure};
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
 use crate::camera::{PupilCamera, Radiometry};
@@ -252,6 +264,8 @@ pub struct LoadedScene {
     pub sweep: Option<toml::Value>,
     /// The scene (or model) file.
     pub path: PathBuf,
+    /// `[camera.exposure]`, if given (otherwise PNG previews are auto-exposed).
+    pub exposure: Option<Exposure>,
 }
 
 /// Default image size for [`load_model_as_scene`].
@@ -328,7 +342,12 @@ struct LightToml {
     kind: LightType,
     position_mm: Option<[f64; 3]>,
     direction: Option<[f64; 3]>,
-    intensity: [f64; 3],
+    intensity: Option<[f64; 3]>,
+    /// Photometric alternatives to `intensity` (scene::photometry): point/spot in candela,
+    /// directional in lux, times `color` (default white).
+    intensity_cd: Option<f64>,
+    illuminance_lux: Option<f64>,
+    color: Option<[f64; 3]>,
     inner_cone_deg: Option<f64>,
     outer_cone_deg: Option<f64>,
 }
@@ -348,6 +367,16 @@ struct CameraToml {
     lens: LensToml,
     sensor: SensorToml,
     placement: Option<PlacementToml>,
+    exposure: Option<ExposureToml>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExposureToml {
+    ev100: Option<f64>,
+    iso: Option<f64>,
+    shutter_s: Option<f64>,
+    apply_to_exr: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -510,6 +539,10 @@ pub fn load_scene_text(text: &str, path: &Path) -> Result<LoadedScene> {
         Some(c) => Some(resolve_camera(&ctx, &dir, c)?),
         None => None,
     };
+    let exposure = match (desc.camera.as_ref().and_then(|c| c.exposure.as_ref()), &camera_desc) {
+        (Some(e), Some(cd)) => Some(resolve_exposure(&ctx, e, &cd.lens)?),
+        _ => None,
+    };
 
     let mut scene = Scene::default();
     let mut gltf_camera: Option<GltfCamera> = None;
@@ -538,7 +571,30 @@ pub fn load_scene_text(text: &str, path: &Path) -> Result<LoadedScene> {
         },
     };
     let camera = build_camera(&camera_desc).map_err(|e| ctx.wrap("camera", e))?;
-    Ok(LoadedScene { scene, camera, camera_desc, render: desc.render, output, sweep: desc.sweep, path: path.to_path_buf() })
+    Ok(LoadedScene { scene, camera, camera_desc, render: desc.render, output, sweep: desc.sweep, path: path.to_path_buf(), exposure })
+}
+
+/// `[camera.exposure]`: `ev100`, or `iso` + `shutter_s` with the lens's f-number (see
+/// scene::photometry for the relation and the factor it gives).
+fn resolve_exposure(ctx: &Ctx, e: &ExposureToml, lens: &PupilLens) -> Result<Exposure> {
+    let apply_to_exr = e.apply_to_exr.unwrap_or(false);
+    match (e.ev100, e.iso, e.shutter_s) {
+        (Some(ev), None, None) => Ok(Exposure { ev100: ctx.finite("camera.exposure.ev100", ev)?, iso: None, shutter_s: None, f_number: None, apply_to_exr }),
+        (Some(ev), _, _) => Err(ctx.bad("camera.exposure.ev100", ev, "give either ev100 or iso + shutter_s, not both")),
+        (None, None, None) => Err(ctx.missing("camera.exposure.ev100 (or camera.exposure.iso + camera.exposure.shutter_s)")),
+        (None, Some(_), None) => Err(ctx.missing("camera.exposure.shutter_s (iso needs it)")),
+        (None, None, Some(_)) => Err(ctx.missing("camera.exposure.iso (shutter_s needs it)")),
+        (None, Some(iso), Some(t)) => {
+            let iso = ctx.positive("camera.exposure.iso", iso)?;
+            let t = ctx.positive("camera.exposure.shutter_s", t)?;
+            let n = lens.f_number();
+            if lens.is_pinhole() || !(n.is_finite() && n > 0.0) {
+                return Err(ctx.bad("camera.exposure.iso", iso, "iso + shutter_s need the lens's f-number, and a pinhole has none (give ev100 instead)"));
+            }
+            let ev100 = ev100_from_settings(n, t, iso);
+            Ok(Exposure { ev100: ctx.finite("camera.exposure (EV100 from iso, shutter_s, f-number)", ev100)?, iso: Some(iso), shutter_s: Some(t), f_number: Some(n), apply_to_exr })
+        }
+    }
 }
 
 fn validate_render(ctx: &Ctx, r: &RenderSettings) -> Result<()> {
@@ -653,9 +709,48 @@ fn add_quad(ctx: &Ctx, dir: &Path, i: usize, q: &QuadToml, scene: &mut Scene) ->
     Ok(())
 }
 
+/// A `[[light]]`'s radiometric RGB: `intensity` as given (point/spot W·mm²/(sr·m²), i.e.
+/// irradiance I cosθ / r² in W/m² with r in mm; directional W/m²), or the photometric
+/// `intensity_cd` (point/spot) / `illuminance_lux` (directional) × `color`, converted as glTF's
+/// are (÷ 683 lm/W; point/spot × 10⁶ mm²/m²).
+fn light_intensity(ctx: &Ctx, i: usize, l: &LightToml) -> Result<[f32; 3]> {
+    use super::photometry::{photometric_rgb_to_radiometric, MM2_PER_M2};
+    let key = |k: &str| format!("light[{i}].{k}");
+    let (photometric, wrong) = match l.kind {
+        LightType::Directional => (("illuminance_lux", l.illuminance_lux), ("intensity_cd", l.intensity_cd)),
+        LightType::Point | LightType::Spot => (("intensity_cd", l.intensity_cd), ("illuminance_lux", l.illuminance_lux)),
+    };
+    if let Some(v) = wrong.1 {
+        return Err(ctx.bad(&key(wrong.0), v, &format!("not for a {:?} light (use {})", l.kind, photometric.0).to_lowercase()));
+    }
+    match (l.intensity, photometric.1) {
+        (Some(_), Some(v)) => Err(ctx.bad(&key(photometric.0), v, "give either intensity (radiometric RGB) or the photometric key, not both")),
+        (None, None) => Err(ctx.missing(&format!("{} (or {})", key("intensity"), key(photometric.0)))),
+        (Some(rgb), None) => {
+            if let Some(c) = l.color {
+                return Err(ctx.bad(&key("color"), format!("{c:?}"), "goes with intensity_cd / illuminance_lux (intensity is already RGB)"));
+            }
+            ctx.color(&key("intensity"), rgb)
+        }
+        (None, Some(v)) => {
+            let v = ctx.finite(&key(photometric.0), v)?;
+            if v < 0.0 {
+                return Err(ctx.bad(&key(photometric.0), v, "must be ≥ 0"));
+            }
+            let color = ctx.color(&key("color"), l.color.unwrap_or([1.0; 3]))?.map(f64::from);
+            let length = if l.kind == LightType::Directional { 1.0 } else { MM2_PER_M2 };
+            let rgb = photometric_rgb_to_radiometric(color, v).map(|x| (x * length) as f32);
+            if rgb.iter().any(|x| !x.is_finite()) {
+                return Err(ctx.bad(&key(photometric.0), v, "too large: the converted intensity overflows single precision"));
+            }
+            Ok(rgb)
+        }
+    }
+}
+
 fn resolve_light(ctx: &Ctx, i: usize, l: &LightToml) -> Result<Light> {
     let key = |k: &str| format!("light[{i}].{k}");
-    let intensity = ctx.color(&key("intensity"), l.intensity)?;
+    let intensity = light_intensity(ctx, i, l)?;
     let need = |v: Option<[f64; 3]>, k: &str| v.ok_or_else(|| ctx.missing(&key(k)));
     Ok(match l.kind {
         LightType::Point => Light::Point { position: ctx.vec3(&key("position_mm"), need(l.position_mm, "position_mm")?)?.as_vec3(), intensity },
@@ -946,6 +1041,7 @@ pub fn load_model_as_scene(path: &Path, width: u32, height: u32) -> Result<Loade
         output: OutputSettings { path: path.with_extension("exr"), layers: Vec::new() },
         sweep: None,
         path: path.to_path_buf(),
+        exposure: None,
     })
 }
 
