@@ -630,6 +630,8 @@ pub struct SweepPlan {
     pub render: RenderSettings,
     /// [`scene_fingerprint`] of the loaded scene (every image of the dataset shares it).
     pub scene_fingerprint: String,
+    /// `[camera.exposure]`: the PNG previews use it; the EXRs stay scene-referred.
+    pub exposure: Option<crate::scene::photometry::Exposure>,
 }
 
 impl SweepPlan {
@@ -643,8 +645,20 @@ impl SweepPlan {
             camera: json_fingerprint(&camera),
             sensor_px: [cam.grid.width_px, cam.grid.height_px],
             sensor_scale: cam.sensor_scale,
-            render: rendered.then(|| pixel_settings(&self.render)),
+            render: rendered.then(|| {
+                let mut v = pixel_settings(&self.render);
+                // The exposure changes the PNG previews (never the EXRs of a dataset).
+                if let (Some(o), Some(e)) = (v.as_object_mut(), &self.exposure) {
+                    o.insert("png_exposure_ev100".into(), json!(e.ev100));
+                }
+                v
+            }),
         }
+    }
+    /// The factor of the PNG previews: the scene's exposure, else 1 — one factor for the whole
+    /// stack (no per-frame auto exposure), so the previews of a sweep stay comparable.
+    pub fn png_scale(&self) -> f64 {
+        self.exposure.as_ref().map_or(1.0, |e| e.scale())
     }
     /// The pinhole reference's camera (the reference pose with a zero-diameter aperture).
     pub fn pinhole_camera(&self) -> CameraDesc {
@@ -695,8 +709,15 @@ pub fn plan_sweep(loaded: &crate::scene::description::LoadedScene, opts: &SweepO
     if let Some(s) = opts.seed {
         render.seed = s;
     }
+    if loaded.exposure.as_ref().is_some_and(|e| e.apply_to_exr) {
+        return Err(Error::invalid(
+            "camera.exposure.apply_to_exr",
+            true,
+            format!("{}: a sweep's EXRs stay scene-referred (linear radiance/irradiance) so datasets compare across scenes; the exposure applies to its PNG previews", path.display()),
+        ));
+    }
     let scene_fingerprint = scene_fingerprint(&loaded.scene);
-    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render, scene_fingerprint })
+    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render, scene_fingerprint, exposure: loaded.exposure.clone() })
 }
 
 fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: &crate::render::RenderResult) -> serde_json::Value {
@@ -709,6 +730,7 @@ fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: 
         "entrance_pupil_diameter_mm": cam.lens.entrance_pupil_diameter_mm,
         "render": render_summary(result),
         "fingerprint": plan.fingerprint(cam, true),
+        "png_exposure": { "mode": if plan.exposure.is_some() { "manual" } else { "none" }, "scale": plan.png_scale() },
     })
 }
 
@@ -727,7 +749,7 @@ fn render_image(
     // as missing until the new EXR (written last) is in place.
     remove_if_present(&exr.with_extension("json"))?;
     let result = render_scene(scene, accel, &camera, &plan.render, progress)?;
-    write_png_srgb(&exr.with_extension("png"), &result.film.mean_image())?;
+    crate::output::write_png_preview(&exr.with_extension("png"), &result.film.mean_image(), plan.png_scale())?;
     write_json(&exr.with_extension("json"), &sidecar(plan, what, cam, &result))?;
     write_exr(exr, &result.film, &[Layer::Depth, Layer::Variance])?;
     Ok(result.elapsed_s)
