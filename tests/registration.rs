@@ -13,6 +13,7 @@
 //! Also: fusing the card stack gives an image sharper than the worst frame on every card and
 //! about as sharp as the best one; its PSNR/SSIM against the pinhole reference are asserted.
 
+mod common;
 use glam::{DVec2, DVec3};
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
@@ -127,32 +128,6 @@ fn window_centroid(l: &[f32], at: (f64, f64), r: i64) -> (f64, f64) {
     (sx / sm, sy / sm)
 }
 
-/// 16-point Gauss–Legendre on [0, 1] (Newton on P_16): (node, weight).
-fn gauss_legendre16() -> Vec<(f64, f64)> {
-    let n = 16;
-    (0..n)
-        .map(|i| {
-            let mut t = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-            let mut dp = 1.0;
-            for _ in 0..100 {
-                let (mut p0, mut p1) = (1.0, t);
-                for k in 2..=n {
-                    let p2 = ((2 * k - 1) as f64 * t * p1 - (k - 1) as f64 * p0) / k as f64;
-                    p0 = p1;
-                    p1 = p2;
-                }
-                dp = n as f64 * (t * p1 - p0) / (t * t - 1.0);
-                let dt = p1 / dp;
-                t -= dt;
-                if dt.abs() < 1e-15 {
-                    break;
-                }
-            }
-            (0.5 * (1.0 - t), 1.0 / ((1.0 - t * t) * dp * dp))
-        })
-        .collect()
-}
-
 /// The flux centroid ({I}, mm) of the blur spot of point `x` ({C}) on the plane `plane`: rays
 /// from x pass through its conjugate X̂; the one from exit-pupil point ê continues to the sensor.
 /// Flux per pupil element dA_p and conjugate patch dA' is L cosθ_p cosθ' / ρ² (ρ = |X̂ − ê|, θ'
@@ -168,7 +143,7 @@ fn blur_centroid_mm(lens: &PupilLens, pose: &LensPose, sensor: &SensorPose, plan
     let (ns, ts) = (sensor.normal(), sensor.pivot());
     let n_phi = 64;
     let (mut sum, mut wsum) = (DVec2::ZERO, 0.0);
-    for (u, wu) in gauss_legendre16() {
+    for (u, wu) in common::gauss_legendre01(16) {
         let rad = u * a;
         for k in 0..n_phi {
             let phi = 2.0 * PI * (k as f64 + 0.5) / n_phi as f64;

@@ -33,6 +33,7 @@
 //! 0.005 px, so the defocused dots are held to the same 0.05 px against this prediction. Their
 //! offset from the chief-ray point is printed (and compared with the prediction's own offset).
 
+mod common;
 use glam::{DMat4, DVec2, DVec3};
 use std::f64::consts::PI;
 use std::path::Path;
@@ -104,28 +105,7 @@ fn blur_centroid_pixel(lens: &PupilLens, pose: &LensPose, sensor: &SensorPose, g
     let axis = r.z_axis;
     let a = 0.5 * lens.exit_pupil_diameter_mm();
     let (ns, ts) = (sensor.normal(), sensor.pivot());
-    // 16-point Gauss–Legendre on [0, 1] (nodes by Newton on P_16).
-    let n = 16;
-    let mut nodes = Vec::new();
-    for i in 0..n {
-        let mut t = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut dp = 1.0;
-        for _ in 0..100 {
-            let (mut p0, mut p1) = (1.0, t);
-            for k in 2..=n {
-                let p2 = ((2 * k - 1) as f64 * t * p1 - (k - 1) as f64 * p0) / k as f64;
-                p0 = p1;
-                p1 = p2;
-            }
-            dp = n as f64 * (t * p1 - p0) / (t * t - 1.0);
-            let dt = p1 / dp;
-            t -= dt;
-            if dt.abs() < 1e-15 {
-                break;
-            }
-        }
-        nodes.push((0.5 * (1.0 - t), 1.0 / ((1.0 - t * t) * dp * dp)));
-    }
+    let nodes = common::gauss_legendre01(16);
     let n_phi = 64;
     let (mut sum, mut wsum) = (DVec2::ZERO, 0.0);
     for &(u, wu) in &nodes {

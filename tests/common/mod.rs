@@ -1,4 +1,5 @@
-//! Shared helpers for integration tests: a tiny deterministic RNG (no extra crate).
+//! Shared helpers for integration tests: a tiny deterministic RNG (no extra crate) and
+//! Gauss–Legendre quadrature for the closed-form references.
 #![allow(dead_code)]
 
 pub struct Rng(u64);
@@ -21,4 +22,31 @@ impl Rng {
     pub fn range(&mut self, a: f64, b: f64) -> f64 {
         a + (b - a) * self.f64()
     }
+}
+
+/// Gauss–Legendre nodes and weights on [0, 1] (Newton on P_n with the standard three-term
+/// recurrence; nodes to 1e-15): (node, weight), the weights summing to 1.
+pub fn gauss_legendre01(n: usize) -> Vec<(f64, f64)> {
+    use std::f64::consts::PI;
+    let mut out = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-15 {
+                break;
+            }
+        }
+        out.push((0.5 * (1.0 - x), 1.0 / ((1.0 - x * x) * dp * dp)));
+    }
+    out
 }
