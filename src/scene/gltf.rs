@@ -280,8 +280,15 @@ fn check_document(doc: &::gltf::Document, buffers: &[Vec<u8>], path: &Path) -> R
         }
     }
     for (ii, img) in j.images.iter().enumerate() {
-        if let Some(v) = img.buffer_view {
-            view_range(j, buffers, v.value(), path, &format!("image {ii}"))?;
+        // glTF §5.17: an image has a `uri`, or a `bufferView` with a `mimeType`; the `gltf`
+        // crate unwraps these (image.rs `source()`).
+        match (img.buffer_view, &img.uri, &img.mime_type) {
+            (Some(v), None, Some(_)) => {
+                view_range(j, buffers, v.value(), path, &format!("image {ii}"))?;
+            }
+            (None, Some(_), _) => {}
+            (Some(_), None, None) => return Err(Error::parse(path, format!("image {ii}: has a bufferView but no mimeType"))),
+            _ => return Err(Error::parse(path, format!("image {ii}: needs exactly one of `uri` and `bufferView`"))),
         }
     }
     Ok(())
