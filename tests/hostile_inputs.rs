@@ -423,6 +423,7 @@ fn coincident_and_degenerate_triangles_cost_what_ordinary_ones_cost() {
     assert_eq!(a.dropped_triangles().degenerate, 20_000);
     assert!(a.intersect(&tiltlens::accel::Ray::new(glam::Vec3::new(0.5, 0.0, 0.0), glam::Vec3::NEG_Z)).is_none());
 
+    println!("BVH build, 20 000 triangles: distinct {:.1} ms, coincident {:.1} ms", t_distinct * 1e3, t_coincident * 1e3);
     // Bound: coincident input within 10x ordinary input plus 0.2 s of scheduling noise on a
     // shared machine (measured ~1x; the old code was ~1700x).
     assert!(t_coincident < 10.0 * t_distinct + 0.2, "coincident {t_coincident:.3} s vs distinct {t_distinct:.3} s");
