@@ -182,6 +182,12 @@ pub fn check_overwrite(exr: &Path, force: bool) -> Result<()> {
     let (png, json) = (exr.with_extension("png"), exr.with_extension("json"));
     for p in [exr, png.as_path(), json.as_path()] {
         refuse_symlink(p)?;
+        // A FIFO or device there would block or mislead the checks below (and is never ours).
+        if let Ok(m) = std::fs::symlink_metadata(p) {
+            if !m.is_file() {
+                return Err(Error::io(p, std::io::Error::new(std::io::ErrorKind::InvalidInput, "exists and is not a regular file; refusing to replace it")));
+            }
+        }
     }
     if force {
         return Ok(());

@@ -122,6 +122,15 @@ fn gltf_structural_errors_are_clean() {
             v["nodes"] = serde_json::json!([{"children": [1]}, {"children": [0], "mesh": 0}]);
         }, "scene 0 lists node 0 as a root, but it is a child of node 1"),
         ("self_child", |v| v["nodes"] = serde_json::json!([{"children": [0], "mesh": 0}]), "node 0"),
+        ("light_missing", |v| {
+            v["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+            v["nodes"][0]["extensions"] = serde_json::json!({"KHR_lights_punctual": {"light": 5}});
+        }, "light_missing.gltf"),
+        ("light_missing_with_lights", |v| {
+            v["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+            v["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": [{"type": "point"}]}});
+            v["nodes"][0]["extensions"] = serde_json::json!({"KHR_lights_punctual": {"light": 1}});
+        }, "light_missing_with_lights.gltf"),
         ("scene_lists_root_twice", |v| v["scenes"][0]["nodes"] = serde_json::json!([0, 0]), "lists node 0 twice"),
         ("sparse_values_outside", |v| {
             v["accessors"][0]["sparse"] = serde_json::json!({"count": 3, "indices": {"bufferView": 1, "componentType": 5125}, "values": {"bufferView": 1, "byteOffset": 0}});
@@ -535,6 +544,9 @@ fn existing_foreign_output_is_not_overwritten_without_force() {
     std::fs::write(dir.path().join("pic.png"), "holiday photo").unwrap();
     assert_clean_failure(&tiltlens(&["render", "s2.toml", "-o", "pic.exr", "--quiet"], dir.path()), &["pic.png", "not a tiltlens output"]);
     assert_eq!(std::fs::read_to_string(dir.path().join("pic.png")).unwrap(), "holiday photo");
+    // A FIFO at the output path is refused without being opened (opening it would block).
+    assert!(Command::new("mkfifo").arg(dir.path().join("pipe.exr")).status().unwrap().success());
+    assert_clean_failure(&tiltlens(&["render", "s2.toml", "-o", "pipe.exr", "--quiet", "--force"], dir.path()), &["pipe.exr", "not a regular file"]);
     // --force overwrites; then the file is ours and a second render needs no --force.
     let out = tiltlens(&["render", "s.toml", "--quiet", "--force"], dir.path());
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
