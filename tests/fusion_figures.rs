@@ -88,7 +88,7 @@ fn argmax(v: &[f64]) -> usize {
 
 #[test]
 fn bundled_card_sweep_fusion_and_zemax_figures() {
-    // The Zemax stack must be there: CI has `../shared`; a missing folder is a failure, not a skip.
+    // The Zemax stack ships in reference/zemax-stack; a missing folder is a failure, not a skip.
     let zemax = root().join("reference/zemax-stack");
     assert!(
         zemax.join("frame_000.png").is_file(),
