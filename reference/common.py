@@ -164,18 +164,74 @@ def sidak_alpha(alpha_total, n_tests):
     return -np.expm1(np.log1p(-alpha_total) / n_tests)
 
 
-def compare_batches(a, b, alpha_total=0.01):
-    """Per-pixel Welch test of two stacks of batch images (K, H, W, 3), Šidák-corrected over all
-    H·W·3 tests at family-wise level `alpha_total`. A pixel passes when all its channels do.
-    Returns a dict of summary numbers and the per-pixel arrays (min p, relative difference)."""
-    t, dof, p, ma, mb = welch(a, b)
-    n_tests = p.size
+# Block sizes (pixels per side) of the pooled tests; 0 = the whole image. Pixel tests (1) catch
+# local errors; pooled block sums catch small errors spread over a region (a brightness,
+# vignetting or radiometry error), whose per-pixel signal is far below the per-pixel noise: a
+# block of n pixels has ~√n times the pixel's signal-to-noise ratio for such an error.
+DEFAULT_LEVELS = (1, 4, 16, 0)
+
+
+def block_sums(x, size):
+    """Sums of (K, H, W, C) images over size x size blocks (partial blocks at the right and
+    bottom edges included); size 0 = the whole image. Returns (K, H', W', C)."""
+    k, h, w, c = x.shape
+    if size == 0:
+        return x.sum(axis=(1, 2), keepdims=True)
+    if size == 1:
+        return x
+    x = np.add.reduceat(x, np.arange(0, h, size), axis=1)
+    return np.add.reduceat(x, np.arange(0, w, size), axis=2)
+
+
+def compare_batches(a, b, alpha_total=0.01, levels=DEFAULT_LEVELS):
+    """Welch tests of two stacks of batch images (K, H, W, 3), per channel, on every pixel and on
+    the block sums of every size in `levels` (1 = pixels, 0 = whole image). One Šidák correction
+    over ALL tests of all levels sets the family-wise false-alarm rate to `alpha_total`: under
+    "same expected image" every test passes with probability ≥ 1 − alpha_total (Šidák's
+    inequality holds for two-sided tests of jointly normal statistics under any correlation,
+    so the overlapping levels and the correlated channels only make it conservative).
+    The comparison passes when every test passes.
+    A pixel passes when its 3 channels do. Returns summary numbers, per-level counts and the
+    per-pixel arrays (min p, relative difference, pass mask)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    per_level = []
+    n_tests = 0
+    for size in levels:
+        _, _, p, ma_l, mb_l = welch(block_sums(a, size), block_sums(b, size))
+        per_level.append((size, p, ma_l, mb_l))
+        n_tests += p.size
     alpha = sidak_alpha(alpha_total, n_tests)
-    pix_pass = np.all(p >= alpha, axis=-1)
+    lv = []
+    pix_pass = None
+    for size, p, ma_l, mb_l in per_level:
+        fail = p < alpha
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.where(np.abs(mb_l) > 0, (ma_l - mb_l) / np.abs(mb_l), 0.0)
+        # Margin: how far the most significant test of this level is from the threshold, as
+        # log10(alpha / min p) (> 0: fails by that many decades; < 0: passes by that many).
+        pmin = float(p.min())
+        lv.append({
+            "block_px": size if size else "image",
+            "tests": int(p.size),
+            "failing_tests": int(fail.sum()),
+            "failing_blocks": int(np.any(fail, axis=-1).sum()),
+            "min_p": pmin,
+            "log10_alpha_over_min_p": float(np.log10(alpha) - np.log10(max(pmin, 1e-300))),
+            "max_abs_rel_diff_of_failing": float(np.abs(rel[fail]).max()) if fail.any() else 0.0,
+        })
+        if size == 1:
+            pix_pass = np.all(~fail, axis=-1)
+            pix_minp = p.min(axis=-1)
+    ma, mb = a.mean(0), b.mean(0)
+    if pix_pass is None:  # no pixel level requested
+        pix_pass = np.ones(ma.shape[:2], dtype=bool)
+        pix_minp = np.ones(ma.shape[:2])
     tot_a, tot_b = float(ma.sum()), float(mb.sum())
     with np.errstate(divide="ignore", invalid="ignore"):
         lum_a, lum_b = ma.mean(-1), mb.mean(-1)
         rel = np.where(np.abs(lum_b) > 0, (lum_a - lum_b) / np.abs(lum_b), 0.0)
+    failing_tests = sum(l["failing_tests"] for l in lv)
     return {
         "pixels": int(pix_pass.size),
         "tests": int(n_tests),
@@ -183,10 +239,15 @@ def compare_batches(a, b, alpha_total=0.01):
         "alpha_per_test": float(alpha),
         "pass_fraction": float(pix_pass.mean()),
         "failing_pixels": int((~pix_pass).sum()),
+        "failing_tests": int(failing_tests),
+        "levels": lv,
+        "passed": failing_tests == 0,
+        # Margin of the whole comparison: log10(alpha / smallest p over all tests).
+        "log10_alpha_over_min_p": max(l["log10_alpha_over_min_p"] for l in lv),
         # Difference of the image totals relative to b's total (b = the reference side).
         "mean_rel_diff": (tot_a - tot_b) / abs(tot_b) if tot_b != 0 else 0.0,
         "median_abs_pixel_rel_diff": float(np.median(np.abs(rel))),
-        "min_p": p.min(axis=-1),
+        "min_p": pix_minp,
         "pixel_pass": pix_pass,
         "rel_diff": rel,
         "mean_a": ma,

@@ -241,14 +241,14 @@ def test_vs_thinlens(mi, ps):
     bp = batches(pupil)
     bt = batches(thin(fov))
     r = common.compare_batches(bp, bt)
-    check(r["pass_fraction"] >= 0.995 and abs(r["mean_rel_diff"]) < 5e-3,
-          f"pupil sensor (radiance, m_p=1, d≠0) vs Mitsuba thinlens: {100 * r['pass_fraction']:.2f}% pixels pass "
-          f"(Šidák α=1%), mean rel diff {100 * r['mean_rel_diff']:+.3f}%")
+    check(r["passed"],
+          f"pupil sensor (radiance, m_p=1, d≠0) vs Mitsuba thinlens: {r['failing_tests']} of {r['tests']} pixel/block "
+          f"tests fail (crosscheck's statistic, Šidák α=1%), mean rel diff {100 * r['mean_rel_diff']:+.3f}%")
     bw = batches(thin(fov * 1.03))
     rw = common.compare_batches(bp, bw)
-    check(rw["pass_fraction"] < 0.995 or abs(rw["mean_rel_diff"]) > 5e-3,
-          f"negative control (thinlens fov +3%) fails the crosscheck criterion: {100 * rw['pass_fraction']:.2f}% pass, "
-          f"mean rel diff {100 * rw['mean_rel_diff']:+.3f}% (must be < 99.5% or > 0.5%)")
+    check(not rw["passed"],
+          f"negative control (thinlens fov +3%) fails the crosscheck criterion: {rw['failing_tests']} tests fail, "
+          f"mean rel diff {100 * rw['mean_rel_diff']:+.3f}% (must be > 0 failing tests)")
 
 
 def write_mini_export(mi, d, kind):

@@ -14,16 +14,7 @@ echo "== Mitsuba 3 reference: environment =="
 PY="$(bash reference/setup_venv.sh | tail -n 1)"
 export TILTLENS_BIN="$PWD/target/release/tiltlens"
 
-echo "== Mitsuba 3 reference: pupil-sensor self-test =="
-"$PY" reference/test_pupil_sensor.py
-"$PY" reference/test_crosscheck.py
-
-echo "== Mitsuba 3 cross-check scenes =="
-# (the cross-check scenes are listed in reference/crosscheck_scenes.txt)
-if [ -f reference/crosscheck_scenes.txt ]; then
-    while read -r scene args; do
-        case "$scene" in ""|\#*) continue;; esac
-        "$PY" reference/crosscheck.py "$scene" --tiltlens "$TILTLENS_BIN" $args
-    done < reference/crosscheck_scenes.txt
-fi
+# Self-tests, then every line of reference/crosscheck_scenes.txt (a missing list fails); the
+# figures of this run go to target/crosscheck-results.json.
+bash reference/run_crosscheck.sh "$PY" "$PWD/target/crosscheck-results.json"
 echo "== all tests passed =="
