@@ -75,7 +75,10 @@ VERBOSE = bool(os.environ.get("CROSSCHECK_VERBOSE"))
 def run(cmd):
     if VERBOSE:
         log("+ " + " ".join(cmd))
-    r = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        r = subprocess.run(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    except OSError as e:
+        die(f"cannot run {cmd[0]}: {e}")
     if r.returncode != 0:
         log("+ " + " ".join(cmd))
         log(r.stdout)
@@ -276,6 +279,10 @@ def tiltlens_batches(args, tl, export, out):
         log(f"crosscheck: {rec} does not match this binary/scene/spp/batches; rendering afresh")
     t = time.time()
     imgs = []
+    # The record is rewritten only after all batches exist: a run that dies half-way leaves none.
+    stale = os.path.join(out, "tiltlens_batches.json")
+    if os.path.exists(stale):
+        os.remove(stale)
     for k in range(args.batches):
         p = os.path.join(out, f"t_{k}.exr")
         run([tl, "render", args.scene, "-o", p, "--spp", str(args.spp), "--seed", str(k), "--quiet"])
