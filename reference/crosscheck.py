@@ -7,10 +7,10 @@
         [--tiltlens-from DIR] [--results-json FILE]
 
 1. `tiltlens export-mitsuba SCENE --out DIR/export` writes the loaded scene (src/mitsuba_export.rs);
-2. `tiltlens render SCENE -o DIR/t_k.exr --spp N --seed k --quiet` for k = 0..K−1 (or, with
+2. `tiltlens render SCENE -o DIR/t_k.exr --spp N --seed k --quiet` for k = 0..K−1 (+ --seed-base; or, with
    --tiltlens-from, the batches of an earlier run when DIR/tiltlens_batches.json shows the same
    binary sha256, loaded-scene sha256, spp and seeds);
-3. Mitsuba renders the export K times (independent sampler, seeds 10007 + k) with the
+3. Mitsuba renders the export K times (independent sampler, seeds 10007 + seed-base + k) with the
    `tiltlens_pupil` sensor plugin (pupil_sensor.py), or the built-in thinlens/perspective when the
    export says it is exact and --camera allows it;
 4. per channel, Welch's t-test (unequal variances) on the K batch means of each renderer, for
@@ -264,7 +264,7 @@ def tiltlens_batches(args, tl, export, out):
         "binary_sha256": sha256_file(tl if os.path.sep in tl else shutil.which(tl) or tl).hexdigest(),
         "export_sha256": export_digest(export),
         "spp": args.spp,
-        "seeds": list(range(args.batches)),
+        "seeds": list(range(args.seed_base, args.seed_base + args.batches)),
     }
     if args.tiltlens_from:
         rec = os.path.join(args.tiltlens_from, "tiltlens_batches.json")
@@ -285,7 +285,7 @@ def tiltlens_batches(args, tl, export, out):
         os.remove(stale)
     for k in range(args.batches):
         p = os.path.join(out, f"t_{k}.exr")
-        run([tl, "render", args.scene, "-o", p, "--spp", str(args.spp), "--seed", str(k), "--quiet"])
+        run([tl, "render", args.scene, "-o", p, "--spp", str(args.spp), "--seed", str(args.seed_base + k), "--quiet"])
         imgs.append(common.read_exr_rgb(p))
     with open(os.path.join(out, "tiltlens_batches.json"), "w") as f:
         json.dump(key, f, indent=1)
@@ -311,6 +311,8 @@ def main(argv=None):
                     help="invert the verdict: exit 0 only when EVERY --wrong-camera comparison fails")
     ap.add_argument("--tiltlens-from", default=None, metavar="DIR",
                     help="reuse the tiltlens batches of an earlier run's --out DIR when binary, scene, spp and batches match")
+    ap.add_argument("--seed-base", type=int, default=0,
+                    help="tiltlens seeds BASE..BASE+K−1, Mitsuba seeds 10007+BASE+k (another independent run, e.g. to check the false-alarm rate)")
     ap.add_argument("--results-json", default=None, metavar="FILE", help="append one object per comparison to the JSON array in FILE")
     args = ap.parse_args(argv)
     if args.batches < 2:
@@ -346,7 +348,7 @@ def main(argv=None):
             log(f"crosscheck: scalar_rgb with the Python sensor plugin: Mitsuba renders {mi_spp} spp per batch (tiltlens {args.spp})")
         t_mi = time.time()
         scene = load_export.load(export, spp=mi_spp, camera=camera, override=override)
-        b = np.stack([load_export.render(scene, spp=mi_spp, seed=10007 + k) for k in range(args.batches)])
+        b = np.stack([load_export.render(scene, spp=mi_spp, seed=10007 + args.seed_base + k) for k in range(args.batches)])
         t_mi = time.time() - t_mi
         if a.shape != b.shape:
             die(f"image sizes differ: tiltlens {a.shape[1:]} vs Mitsuba {b.shape[1:]}")
@@ -360,6 +362,7 @@ def main(argv=None):
             "wrong_camera": spec,
             "camera_override": override,
             "batches": args.batches,
+            "seed_base": args.seed_base,
             "spp_per_batch": args.spp,
             "mitsuba_spp_per_batch": mi_spp,
             "width": int(a.shape[2]),

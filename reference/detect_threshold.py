@@ -71,7 +71,7 @@ def main():
     def fails(spec):
         override = crosscheck.wrong_camera_override(cam, spec)
         scene = load_export.load(export, spp=spp, camera="pupil", override=override)
-        b = np.stack([load_export.render(scene, spp=spp, seed=10007 + k) for k in range(k_batches)])
+        b = np.stack([load_export.render(scene, spp=spp, seed=10007 + sd) for sd in rec["seeds"]])
         r = common.compare_batches(a, b, args.alpha)
         log(f"  {spec}: {r['failing_tests']} failing tests, margin {r['log10_alpha_over_min_p']:+.2f}")
         return not r["passed"], r

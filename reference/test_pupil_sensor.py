@@ -6,6 +6,8 @@
 What it checks (expected values from closed forms or an independent renderer, never from the
 code under test):
 1. the t distribution used by crosscheck.py against closed forms (ν = 1, 2) and a table value;
+   the pooled block tests (block sums against explicit sums; a null pair passes; a 0.5 %
+   offset that no pixel test can see fails the whole-image tests);
 2. the centre film + aperture sample maps onto the optical axis (untilted lens, any sensor tilt);
 3. chief rays of a tilted lens (m_p ≠ 1, pivot off the pupils) on a tilted sensor hit the sensor
    where the paper's Eq. 12 (written out in numpy) says;
@@ -123,6 +125,31 @@ def test_tdist():
     check(np.allclose(common.t_two_sided_p(t, 2), 1 - t / np.sqrt(2 + t * t), atol=1e-10), "t dist ν=2 closed form")
     check(abs(common.t_two_sided_p(2.228139, 10) - 0.05) < 1e-5, "t dist: t_0.975(10) = 2.228139 gives p = 0.05")
     check(abs(common.sidak_alpha(0.01, 1) - 0.01) < 1e-15 and abs((1 - common.sidak_alpha(0.01, 1000)) ** 1000 - 0.99) < 1e-12, "Šidák level")
+
+
+def test_pooled():
+    """The pooled block tests of compare_batches: block sums against explicit loops; a null
+    comparison passes; a 0.5 % brightness offset, invisible per pixel, fails the pooled levels."""
+    x = np.arange(2 * 5 * 7 * 3, dtype=np.float64).reshape(2, 5, 7, 3)
+    want = np.zeros((2, 2, 2, 3))
+    for bi, (r0, r1) in enumerate(((0, 4), (4, 5))):
+        for bj, (c0, c1) in enumerate(((0, 4), (4, 7))):
+            want[:, bi, bj] = x[:, r0:r1, c0:c1].sum(axis=(1, 2))
+    check(np.array_equal(common.block_sums(x, 4), want) and np.array_equal(common.block_sums(x, 0)[:, 0, 0], x.sum(axis=(1, 2))),
+          "block sums (4x4 with partial edge blocks, whole image) equal explicit sums")
+    rng = np.random.default_rng(12345)
+    a = rng.normal(1.0, 0.05, size=(16, 40, 60, 3))
+    b = rng.normal(1.0, 0.05, size=(16, 40, 60, 3))
+    r0 = common.compare_batches(a, b)
+    check(r0["passed"], f"null: two samples of one distribution pass ({r0['failing_tests']} of {r0['tests']} tests fail; "
+                        f"false-alarm rate 1 %, this seed is fixed)")
+    # Per pixel the offset is 0.005 / (0.05·√(2/16)) = 0.28 standard errors (invisible); over the
+    # whole image (2400 pixels a channel) it is 0.28·√2400 = 14 standard errors.
+    r1 = common.compare_batches(a * 1.005, b)
+    lv = {l["block_px"]: l for l in r1["levels"]}
+    check(not r1["passed"] and lv[1]["failing_tests"] == 0 and lv["image"]["failing_tests"] == 3,
+          f"a 0.5 % offset fails the pooled tests only: failing per level "
+          f"{[(l['block_px'], l['failing_tests']) for l in r1['levels']]}")
 
 
 def test_geometry(mi, ps):
@@ -346,6 +373,7 @@ def main():
     ps.register()
     print(f"variant: {variant}")
     test_tdist()
+    test_pooled()
     test_geometry(mi, ps)
     test_vs_thinlens(mi, ps)
     test_load_export(mi)
