@@ -59,8 +59,30 @@ def _dumps(value: Any, what: str) -> str:
     try:
         # allow_nan=False: a NaN/inf in a scene or request is an error, never a silent null.
         return json.dumps(value, default=default, allow_nan=False)
-    except (TypeError, ValueError) as e:
+    except ValueError:
+        where = _non_finite_path(value)
+        raise SceneError(f"invalid value for {where or what}: must be a finite number (JSON and TOML have no NaN/inf here)") from None
+    except TypeError as e:
         raise SceneError(f"{what}: {e}") from None
+
+
+def _non_finite_path(v: Any, path: str = "") -> str | None:
+    """The key path (`camera.sensor.width_px`, `points_mm[0][2]`) of the first NaN/inf in v."""
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, (float, np.floating)):
+        return None if np.isfinite(v) else path
+    if isinstance(v, Mapping):
+        for k, x in v.items():
+            p = _non_finite_path(x, f"{path}.{k}" if path else str(k))
+            if p is not None:
+                return p
+    if isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            p = _non_finite_path(x, f"{path}[{i}]")
+            if p is not None:
+                return p
+    return None
 
 
 @dataclass
