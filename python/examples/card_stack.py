@@ -5,7 +5,7 @@ low resolution, its frames, the per-card focus curves and the omnifocus image, i
 
 Per card (segmented by the reference pose's ground-truth depth), two focus curves over the tilt:
 the ground-truth blur diameter (mean circle of confusion, px, from `Scene.sweep`'s ground truth)
-and an image sharpness (mean squared Laplacian of the frame's luminance); each card is sharpest
+and an image sharpness (mean squared Laplacian of the frame's smoothed luminance); each card is sharpest
 where its blur is smallest. The fused image is `tiltlens.fuse` of the registered stack.
 """
 
@@ -19,7 +19,15 @@ import tiltlens
 REPO = Path(__file__).resolve().parents[2]
 
 
+def box3(x):
+    p = np.pad(x, 1, mode="edge")
+    return sum(p[1 + dy : p.shape[0] - 1 + dy, 1 + dx : p.shape[1] - 1 + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)) / 9
+
+
 def laplacian_energy(lum, mask):
+    # Smoothed first: at a few spp the Monte Carlo noise (largest where the pupil blur is
+    # largest) would otherwise dominate the Laplacian and rank blurred cards as sharp.
+    lum = box3(box3(lum))
     l = np.zeros_like(lum)
     l[1:-1, 1:-1] = lum[:-2, 1:-1] + lum[2:, 1:-1] + lum[1:-1, :-2] + lum[1:-1, 2:] - 4 * lum[1:-1, 1:-1]
     return float((l[mask] ** 2).mean()) if mask.any() else float("nan")
@@ -28,7 +36,7 @@ def laplacian_energy(lum, mask):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scale", type=float, default=16.0, help="camera.sensor.scale (16: 211 x 175 px)")
-    ap.add_argument("--spp", type=int, default=8)
+    ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--out", default=str(REPO / "reference" / "results" / "python_card_stack.png"))
     a = ap.parse_args()
 
@@ -94,7 +102,8 @@ def main():
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     for name, (coc, sharp) in curves.items():
-        print(f"{name}: sharpest at {sw.values[np.nanargmax(sharp)]:+.2f} deg, least blur at {sw.values[np.nanargmin(coc)]:+.2f} deg")
+        # The cards lie at y = 0 and the lens turns about x: both curves are symmetric in the tilt.
+        print(f"{name}: sharpest at |tilt| = {abs(sw.values[np.nanargmax(sharp)]):.2f} deg, least ground-truth blur at |tilt| = {abs(sw.values[np.nanargmin(coc)]):.2f} deg")
     print(f"wrote {out}")
 
 

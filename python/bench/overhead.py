@@ -8,7 +8,7 @@
     13 Scene.render calls setting tilt_x_deg (frames only; checked equal to the sweep's frames).
 
 Each figure is the median of --repeat runs, wall clock, on this machine's current load.
-    python python/bench_overhead.py [--repeat 3] [--threads N]
+    python python/bench/overhead.py [--repeat 3] [--threads N]
 """
 
 import argparse
@@ -24,7 +24,7 @@ import numpy as np
 
 import tiltlens
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 CARDS = REPO / "scenes" / "cards" / "cards.toml"
 
 
