@@ -448,7 +448,9 @@ impl Scene {
 
         // The manifest `tiltlens sweep` would write for these images, built by the library
         // against an empty directory and then marked complete with each frame's render facts.
-        let empty = std::env::temp_dir().join(format!("tiltlens-py-sweep-{}-{}", std::process::id(), Instant::now().elapsed().as_nanos()));
+        // A directory name that is never created (pid + wall-clock ns), so nothing on disk is read.
+        let ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+        let empty = std::env::temp_dir().join(format!("tiltlens-py-sweep-never-created-{}-{ns}", std::process::id()));
         let mut manifest = tiltlens::sweep::build_manifest(&plan, &empty).map_err(err)?;
         for (f, r) in manifest.frames.iter_mut().zip(&results) {
             f.complete = true;

@@ -136,6 +136,10 @@ def test_errors_name_the_key(tmp_path):
     d["camera"]["sensor"]["width_px"] = float("nan")
     with pytest.raises(tiltlens.SceneError, match="width_px"):
         tiltlens.Scene.from_dict(d, base_dir=TINY.parent)
+    d = tiny_dict()
+    d["camera"]["lens"]["exit_pupil_mm"] = None
+    with pytest.raises(tiltlens.SceneError, match=r"camera\.lens\.exit_pupil_mm"):
+        tiltlens.Scene.from_dict(d, base_dir=TINY.parent)
     with pytest.raises(tiltlens.SceneError, match="missing.toml"):
         tiltlens.Scene.load(tmp_path / "missing.toml")
     s = tiltlens.Scene.load(TINY)

@@ -44,8 +44,13 @@ def _f32(b: bytes, shape: tuple[int, ...]) -> np.ndarray:
     return np.frombuffer(b, dtype=np.float32).reshape(shape).copy()
 
 
-def _dumps(value: Any, what: str) -> str:
-    """JSON text for the Rust side; numpy scalars and arrays become plain numbers and lists."""
+def _dumps(value: Any, what: str, toml: bool = False) -> str:
+    """JSON text for the Rust side; numpy scalars and arrays become plain numbers and lists.
+    ``toml``: the value becomes TOML, which has no null: a None is an error naming its key."""
+    if toml:
+        where = _none_path(value)
+        if where is not None:
+            raise SceneError(f"invalid value for {where or what}: None (TOML has no null; leave the key out)")
 
     def default(o: Any) -> Any:
         if isinstance(o, np.ndarray):
@@ -64,6 +69,23 @@ def _dumps(value: Any, what: str) -> str:
         raise SceneError(f"invalid value for {where or what}: must be a finite number (JSON and TOML have no NaN/inf here)") from None
     except TypeError as e:
         raise SceneError(f"{what}: {e}") from None
+
+
+def _none_path(v: Any, path: str = "") -> str | None:
+    """The key path of the first None in v ("" for v itself), or None if there is none."""
+    if v is None:
+        return path
+    if isinstance(v, Mapping):
+        for k, x in v.items():
+            p = _none_path(x, f"{path}.{k}" if path else str(k))
+            if p is not None:
+                return p
+    if isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            p = _none_path(x, f"{path}[{i}]")
+            if p is not None:
+                return p
+    return None
 
 
 def _non_finite_path(v: Any, path: str = "") -> str | None:
@@ -148,7 +170,7 @@ class Scene:
         the file's. Relative paths resolve against ``base_dir`` (default: the working directory).
         """
         base = os.fspath(base_dir) if base_dir is not None else os.getcwd()
-        return cls(_native.Scene.from_json(_dumps(dict(d), "scene dict"), base))
+        return cls(_native.Scene.from_json(_dumps(dict(d), "scene dict", toml=True), base))
 
     @classmethod
     def from_toml(cls, text: str, base_dir: str | os.PathLike | None = None) -> "Scene":
@@ -159,7 +181,7 @@ class Scene:
     @staticmethod
     def dict_to_toml(d: Mapping[str, Any]) -> str:
         """The TOML text :meth:`from_dict` parses for ``d``."""
-        return _native.dict_json_to_toml(_dumps(dict(d), "scene dict"))
+        return _native.dict_json_to_toml(_dumps(dict(d), "scene dict", toml=True))
 
     # -- properties ----------------------------------------------------------------------------
     path = property(lambda self: self._s.path, doc="The scene file (or <dict>/<toml> in base_dir).")
@@ -280,7 +302,7 @@ class Scene:
                 table["pivot"] = {"offset_mm": float(pivot)} if isinstance(pivot, (int, float)) else pivot
             if registration_plane_mm is not None:
                 table["registration_plane_mm"] = float(registration_plane_mm)
-        r = self._s.sweep(None if table is None else _dumps(table, "sweep"), spp, seed, threads, progress)
+        r = self._s.sweep(None if table is None else _dumps(table, "sweep", toml=True), spp, seed, threads, progress)
         n, h, w = r["count"], r["height"], r["width"]
         manifest = json.loads(r["manifest"])
         has_gt = "gt_depth" in r
