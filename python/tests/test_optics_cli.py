@@ -111,3 +111,14 @@ def test_console_script_is_the_cli(tmp_path):
     assert e.returncode == 1 and "render.spp" in e.stderr
     u = subprocess.run([exe, "no-such-command"], capture_output=True, text=True)
     assert u.returncode == 2  # clap's usage error status, as the binary
+
+
+def test_console_script_ends_quietly_on_a_closed_pipe():
+    # `tiltlens lens X | head -1`: the reader goes away. Python ignores SIGPIPE, which would make
+    # Rust's println! panic; the console script restores the default, so it ends without a word.
+    p = subprocess.Popen([console_script(), "lens", MP1], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # closed before the program writes anything
+    err = p.stderr.read().decode()
+    rc = p.wait()
+    assert "panicked" not in err and "Traceback" not in err, err
+    assert rc in (0, -13), rc  # -13: ended by SIGPIPE (0 if it wrote before the close took effect)
