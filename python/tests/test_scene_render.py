@@ -67,7 +67,9 @@ def test_layers_equal_the_cli_exr_layers(tmp_path):
     for name, chans in (("variance", "variance.R variance.G variance.B"), ("normal", "N.x N.y N.z"), ("position", "P.x P.y P.z")):
         want = np.stack([ch[c] for c in chans.split()], axis=-1)
         assert r.layers[name].tobytes() == want.tobytes(), name
-    assert np.isinf(r.layers["depth"]).any() or np.isfinite(r.layers["depth"]).all()
+    # Both planes are seen (400 mm and 1000 mm away; measured 410-1017 mm): the layer is depth.
+    z = r.layers["depth"]
+    assert z.min() < 500 and z.max() > 900
 
 
 def test_seed_spp_threads():
