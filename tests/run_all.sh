@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Every test of tiltlens, on a fresh machine: the Rust suite, then the Mitsuba 3 cross-check
+# Every test of tiltlens, on a fresh machine: the Rust suite, the README's examples, the Python
+# package's tests, then the Mitsuba 3 cross-check
 # (its Python venv is created and cached under target/ by reference/setup_venv.sh).
 # This is the README's test command; .ci/run calls exactly this.
 set -euo pipefail
@@ -17,6 +18,9 @@ export TILTLENS_BIN="$PWD/target/release/tiltlens"
 
 echo "== README examples, run as written =="
 python3 tests/readme_examples.py --python "$PY"
+
+echo "== Python package (python/: maturin + PyO3, pytest) =="
+bash python/run_tests.sh
 
 echo "== Mitsuba 3 cross-check =="
 # Self-tests, then every line of reference/crosscheck_scenes.txt (a missing list fails); the
