@@ -16,10 +16,15 @@
 //! for a unit-radiance scene (π a²/(a² + û²)), so a uniform white scene gives 1.0 at the image
 //! centre of an untilted lens. This gives natural vignetting and the irradiance changes caused by
 //! tilts. `Radiometry::Radiance` weights every ray 1 (as Mitsuba's `thinlens`).
+//!
+//! `[camera.optics]` (aperture shape, wavefront aberrations, diffraction; [`crate::psf`]) is
+//! applied by [`PupilCamera::with_optics`]; when it is all off the camera keeps the affine fast
+//! path and nothing else runs.
 
 use crate::error::{Error, Result};
 use crate::optics::imaging::{inverse_collineation, pupil_centres};
 use crate::optics::{LensPose, PupilLens, SensorPose};
+use crate::psf::{OpticsDesc, WaveOptics};
 use crate::sensor_grid::SensorGrid;
 use glam::{DMat4, DVec3, DVec4};
 
@@ -40,6 +45,9 @@ pub struct CameraRay {
     pub direction: DVec3,
     /// Radiometric weight (see module docs); finite and ≥ 0.
     pub weight: f64,
+    /// `Some(c)`: the ray serves colour channel c only (per-channel diffraction PSFs, see
+    /// [`crate::psf`]); the renderer keeps channel c of the path's colour. `None`: all channels.
+    pub channel: Option<u8>,
 }
 
 /// Everything needed to turn sensor samples into rays. Build with [`PupilCamera::new`].
@@ -59,6 +67,8 @@ pub struct PupilCamera {
     exit_pupil_radius_mm: f64,
     irradiance_norm: f64,
     fast: FastMaps,
+    /// Aperture shape, aberrations, diffraction (`None`: the geometric camera, fast path).
+    wave: Option<std::sync::Arc<WaveOptics>>,
 }
 
 /// Per-camera affine maps that [`PupilCamera::generate_ray`] evaluates instead of the per-ray
@@ -177,7 +187,89 @@ impl PupilCamera {
             exit_pupil,
             exit_pupil_radius_mm: a,
             irradiance_norm,
+            wave: None,
         })
+    }
+
+    /// The camera with `[camera.optics]` applied (aperture shape, aberrations, diffraction; see
+    /// [`crate::psf`]). Optics that are all off leave the geometric fast path in place.
+    pub fn with_optics(mut self, optics: &OpticsDesc) -> Result<Self> {
+        if optics.is_off() {
+            self.wave = None;
+            return Ok(self);
+        }
+        if !(self.exit_pupil_radius_mm > 0.0) {
+            return Err(Error::invalid("camera.optics", "(given)", "aperture shape, aberrations and diffraction need a lens with a non-zero aperture (not a pinhole)"));
+        }
+        self.wave = Some(std::sync::Arc::new(WaveOptics::new(optics)?));
+        Ok(self)
+    }
+
+    /// The prepared optics, if any.
+    pub fn wave_optics(&self) -> Option<&WaveOptics> {
+        self.wave.as_deref()
+    }
+
+    /// Whether camera samples take two more sampler dimensions (the diffraction PSF offset):
+    /// then call [`generate_ray_psf`](Self::generate_ray_psf) with them.
+    #[inline]
+    pub fn samples_psf(&self) -> bool {
+        self.wave.as_ref().is_some_and(|w| w.diffraction())
+    }
+
+    /// As [`generate_ray`](Self::generate_ray) with the PSF sample `psf` ∈ [0, 1)² (used only
+    /// when [`samples_psf`](Self::samples_psf)); aperture shape and aberrations apply.
+    pub fn generate_ray_psf(&self, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64)) -> Option<CameraRay> {
+        match &self.wave {
+            None => self.generate_ray(col, row, pupil_u, pupil_v),
+            Some(w) => self.generate_ray_wave(w, col, row, pupil_u, pupil_v, psf),
+        }
+    }
+
+    /// The wave-optics ray: pupil point from the aperture shape, the sensor point re-aimed by the
+    /// transverse ray aberration ε and the PSF offset δ (the ideal ray through ê towards x̂ − ε − δ;
+    /// see [`crate::psf`]), in the lens's transverse plane; per-ray collineation (no fast maps).
+    #[cold]
+    fn generate_ray_wave(&self, w: &WaveOptics, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64)) -> Option<CameraRay> {
+        let r = &self.lens_pose.rotation.0;
+        let axis = r.z_axis;
+        let s = self.grid.sensor_from_pixel(col, row);
+        let xh = self.sensor.camera_from_sensor(s.x, s.y);
+        let (dx, dy) = if w.aperture.is_disk() { concentric_disk_fast(pupil_u, pupil_v) } else { w.aperture.sample(pupil_u, pupil_v) };
+        let a = self.exit_pupil_radius_mm;
+        let off = *r * (DVec3::new(dx, dy, 0.0) * a);
+        let e_hat = self.exit_pupil + off;
+        let e = self.entrance_pupil + off / self.lens.pupil_magnification;
+        // The sensor point in the lens frame relative to the exit pupil: û (axial) and the field.
+        let q = r.transpose() * (xh - self.exit_pupil);
+        let uh = q.z;
+        let mut shift = (0.0, 0.0);
+        if w.any_geometric {
+            let h_max = 0.5 * self.grid.width_mm().hypot(self.grid.height_mm());
+            let g = w.geometric_gradient(dx, dy, (q.x / h_max, q.y / h_max));
+            shift = crate::optics::wavefront::transverse_ray_aberration_mm(g, w.reference_wavelength_mm, uh, a);
+        }
+        let mut channel = None;
+        if w.diffraction() {
+            let (c, d, lambda_mm) = w.sample_psf(psf.0, psf.1);
+            let k = lambda_mm * uh / (2.0 * a);
+            shift.0 += d.0 * k;
+            shift.1 += d.1 * k;
+            channel = c;
+        }
+        let target = xh - *r * DVec3::new(shift.0, shift.1, 0.0);
+        let xo: DVec4 = self.world_from_camera * (self.object_from_image * target.extend(1.0));
+        let e_world = self.world_from_camera.transform_point3(e);
+        let d = line_into_scene(xo, e_world, self.fast.axis_world)?;
+        let mut weight = match self.radiometry {
+            Radiometry::Radiance => 1.0,
+            // A smaller (polygonal) pupil passes proportionally less light.
+            Radiometry::Irradiance => irradiance_weight(xh - e_hat, self.sensor.normal(), axis, self.irradiance_norm)? * w.aperture.area_fraction,
+        };
+        if channel.is_some() {
+            weight *= 3.0;
+        }
+        (weight.is_finite() && d.is_finite() && e_world.is_finite()).then_some(CameraRay { origin: e_world, direction: d, weight, channel })
     }
 
     /// The camera ray for continuous pixel position (col, row) and a pupil sample in [0, 1)².
@@ -188,6 +280,10 @@ impl PupilCamera {
     /// read at construction, so build a new camera after changing them.
     #[inline]
     pub fn generate_ray(&self, col: f64, row: f64, pupil_u: f64, pupil_v: f64) -> Option<CameraRay> {
+        if let Some(w) = &self.wave {
+            // Without the PSF dimensions: the cell centre of the PSF's median (see generate_ray_psf).
+            return self.generate_ray_wave(w, col, row, pupil_u, pupil_v, (0.5, 0.5));
+        }
         let f = &self.fast;
         let (dx, dy) = concentric_disk_fast(pupil_u, pupil_v);
         let x = f.x0 + f.x_col * col + f.x_row * row;
@@ -201,7 +297,7 @@ impl PupilCamera {
                 irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)?
             }
         };
-        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight })
+        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight, channel: None })
     }
 
     /// As [`generate_ray`](Self::generate_ray) but for an {I} point (mm), in {C}.

@@ -41,6 +41,7 @@ pub mod sensor_grid;
 
 pub use error::{Error, Result};
 pub mod camera;
+pub mod psf;
 pub mod raster;
 pub mod sampler;
 pub mod scene;

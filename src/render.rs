@@ -182,9 +182,19 @@ where
                         sampler.start_sample(s as u64);
                         let (jx, jy) = sampler.next_2d();
                         let (pu, pv) = sampler.next_2d();
-                        match camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv) {
+                        // Diffraction takes two more camera dimensions (crate::psf).
+                        let ray = if camera.samples_psf() {
+                            let psf = sampler.next_2d();
+                            camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf)
+                        } else {
+                            camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
+                        };
+                        match ray {
                             Some(ray) => {
-                                let sample = li(&ray, &mut sampler);
+                                let mut sample = li(&ray, &mut sampler);
+                                if let Some(c) = ray.channel {
+                                    sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                                }
                                 px.add_sample(ray.weight, &sample);
                             }
                             None => {

@@ -5,13 +5,17 @@
 //! - [`imaging`]: Eq. 7 (chief-ray direction transfer), Eq. 12 (object → sensor point) and its
 //!   inverse, and the lens as a projective collineation;
 //! - [`focus`]: Eq. 13/19 (focusing condition), Eq. 20/21 and the inverse α(β);
-//! - [`homography`]: the inter-image homography between lens poses (Eq. 22 and the general form).
+//! - [`homography`]: the inter-image homography between lens poses (Eq. 22 and the general form);
+//! - [`wavefront`]: Zernike / Seidel wavefronts and transverse ray aberrations;
+//! - [`aperture`]: the pupil's shape (disk or N-blade iris) and its area-preserving sampling.
 
+pub mod aperture;
 pub mod focus;
 pub mod homography;
 pub mod imaging;
 pub mod lens;
 pub mod pose;
+pub mod wavefront;
 
 pub use lens::PupilLens;
 pub use pose::{LensPose, PlanePose, Rotation, SensorPose};

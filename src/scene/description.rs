@@ -104,6 +104,7 @@ use super::obj::load_obj;
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
 use crate::camera::{PupilCamera, Radiometry};
+use crate::psf::{OpticsDesc, ZernikeCoefficient};
 use crate::error::{Error, Result};
 use crate::optics::{LensPose, PupilLens, Rotation, SensorPose};
 use crate::sampler::SamplerKind;
@@ -218,6 +219,9 @@ pub struct CameraDesc {
     pub radiometry: Radiometry,
     /// Rigid transform from the lens reference frame to the world (rows).
     pub world_from_reference: [[f64; 4]; 4],
+    /// `[camera.optics]`: aperture shape, aberrations, diffraction (crate::psf); all off by default.
+    #[serde(default)]
+    pub optics: OpticsDesc,
 }
 
 impl CameraDesc {
@@ -238,7 +242,7 @@ pub fn build_camera(desc: &CameraDesc) -> Result<PupilCamera> {
     let lens_pose = LensPose { rotation: desc.lens_pose.rotation("camera.lens.rotation")? };
     let sensor = SensorPose::new(desc.sensor_distance_mm, desc.sensor_pose.rotation("camera.sensor.rotation")?)?;
     let w = desc.world_from_camera();
-    PupilCamera::new(desc.lens, lens_pose, sensor, desc.grid, desc.radiometry, w)
+    PupilCamera::new(desc.lens, lens_pose, sensor, desc.grid, desc.radiometry, w)?.with_optics(&desc.optics)
 }
 
 /// A loaded scene file: everything the renderer needs.
@@ -348,6 +352,8 @@ struct CameraToml {
     lens: LensToml,
     sensor: SensorToml,
     placement: Option<PlacementToml>,
+    /// Parsed by hand ([`parse_optics`]) so every error names its key.
+    optics: Option<toml::Value>,
 }
 
 #[derive(Deserialize)]
@@ -792,11 +798,96 @@ fn resolve_camera(ctx: &Ctx, dir: &Path, c: &CameraToml) -> Result<CameraDesc> {
         sensor_scale: scale,
         radiometry: c.radiometry,
         world_from_reference: to_rows4(&world_from_reference),
+        optics: parse_optics(ctx, c.optics.as_ref())?,
     };
     if (desc.sensor_distance_mm - desc.lens.exit_pupil_mm).abs() == 0.0 {
         return Err(ctx.bad("camera.sensor.distance_mm", desc.sensor_distance_mm, "the sensor pivot must not lie on the exit pupil"));
     }
     Ok(desc)
+}
+
+/// `[camera.optics]` (crate::psf): `diffraction`, `wavelength_nm` (a number or [R, G, B]),
+/// `zernike_standard = [{ noll, waves }]`, `seidel = { w040, w131, w222, w220, w311 }`,
+/// `aperture = { blades, rotation_deg, curvature }`. Unknown keys and wrong types are errors
+/// naming the key.
+fn parse_optics(ctx: &Ctx, v: Option<&toml::Value>) -> Result<OpticsDesc> {
+    const K: &str = "camera.optics";
+    let mut o = OpticsDesc::default();
+    let Some(v) = v else { return Ok(o) };
+    let table = |key: &str, v: &'_ toml::Value| -> Result<toml::map::Map<String, toml::Value>> {
+        v.as_table().cloned().ok_or_else(|| ctx.bad(key, v, "expected a table"))
+    };
+    let num = |key: &str, v: &toml::Value| -> Result<f64> {
+        let x = match v {
+            toml::Value::Float(f) => *f,
+            toml::Value::Integer(i) => *i as f64,
+            _ => return Err(ctx.bad(key, v, "expected a number")),
+        };
+        ctx.finite(key, x)
+    };
+    let uint = |key: &str, v: &toml::Value| -> Result<u32> {
+        v.as_integer().and_then(|i| u32::try_from(i).ok()).ok_or_else(|| ctx.bad(key, v, "expected a non-negative integer"))
+    };
+    for (k, val) in table(K, v)? {
+        let key = format!("{K}.{k}");
+        match k.as_str() {
+            "diffraction" => o.diffraction = val.as_bool().ok_or_else(|| ctx.bad(&key, &val, "expected true or false"))?,
+            "wavelength_nm" => {
+                o.wavelength_nm = match &val {
+                    toml::Value::Array(a) => a.iter().enumerate().map(|(i, x)| num(&format!("{key}[{i}]"), x)).collect::<Result<_>>()?,
+                    x => vec![num(&key, x)?],
+                }
+            }
+            "zernike_standard" => {
+                let a = val.as_array().ok_or_else(|| ctx.bad(&key, &val, "expected an array of { noll = j, waves = w }"))?;
+                for (i, t) in a.iter().enumerate() {
+                    let tk = format!("{key}[{i}]");
+                    let (mut noll, mut waves) = (None, None);
+                    for (kk, x) in table(&tk, t)? {
+                        match kk.as_str() {
+                            "noll" => noll = Some(uint(&format!("{tk}.noll"), &x)?),
+                            "waves" => waves = Some(num(&format!("{tk}.waves"), &x)?),
+                            _ => return Err(ctx.bad(&format!("{tk}.{kk}"), &x, "unknown key (expected noll, waves)")),
+                        }
+                    }
+                    let noll = noll.ok_or_else(|| ctx.missing(&format!("{tk}.noll")))?;
+                    let waves = waves.ok_or_else(|| ctx.missing(&format!("{tk}.waves")))?;
+                    o.zernike_standard.push(ZernikeCoefficient { noll, waves });
+                }
+            }
+            "seidel" => {
+                for (kk, x) in table(&key, &val)? {
+                    let sk = format!("{key}.{kk}");
+                    let w = num(&sk, &x)?;
+                    match kk.as_str() {
+                        "w040" => o.seidel.w040 = w,
+                        "w131" => o.seidel.w131 = w,
+                        "w222" => o.seidel.w222 = w,
+                        "w220" => o.seidel.w220 = w,
+                        "w311" => o.seidel.w311 = w,
+                        _ => return Err(ctx.bad(&sk, &x, "unknown key (expected w040, w131, w222, w220, w311)")),
+                    }
+                }
+            }
+            "aperture" => {
+                for (kk, x) in table(&key, &val)? {
+                    let ak = format!("{key}.{kk}");
+                    match kk.as_str() {
+                        "blades" => o.aperture.blades = uint(&ak, &x)?,
+                        "rotation_deg" => o.aperture.rotation_deg = num(&ak, &x)?,
+                        "curvature" => o.aperture.curvature = num(&ak, &x)?,
+                        _ => return Err(ctx.bad(&ak, &x, "unknown key (expected blades, rotation_deg, curvature)")),
+                    }
+                }
+            }
+            _ => return Err(ctx.bad(&key, &val, "unknown key (expected diffraction, wavelength_nm, zernike_standard, seidel, aperture)")),
+        }
+    }
+    o.validate().map_err(|e| match e {
+        Error::InvalidParameter { key, value, reason } => ctx.bad(&key, value, &reason),
+        e => e,
+    })?;
+    Ok(o)
 }
 
 /// `camera.lens.pivot`: the pivot's position from the reference point along the axis.
@@ -894,6 +985,7 @@ pub fn pinhole_from_gltf_camera(cam: &GltfCamera, width: u32, height: u32) -> Re
         sensor_scale: 1.0,
         radiometry: Radiometry::Radiance,
         world_from_reference: to_rows4(&cam.world_from_camera),
+        optics: OpticsDesc::default(),
     })
 }
 

@@ -1,0 +1,381 @@
+//! Wave optics for the pupil camera: the `[camera.optics]` description, the scalar Fraunhofer
+//! point-spread function of the exit pupil, and what a camera sample does with them.
+//!
+//! Exists so renders can show diffraction and the aberrations of the paper's Zemax simulation
+//! (0.55 µm, Zernike standard Z11 = 0.126 waves) on top of the geometric pupil model.
+//!
+//! # The model
+//! - **PSF** (Goodman, "Introduction to Fourier Optics" §4.2/§6.2; Born & Wolf §8.8): the
+//!   in-focus image of a point is |FT{P · exp(2πi W)}|², P the aperture (disk or N-gon, see
+//!   [`crate::optics::aperture`]) and W the field-independent wavefront (Zernike terms + W040) in
+//!   waves at the channel's wavelength. It is computed once per camera and wavelength by a
+//!   radix-2 FFT of the pupil sampled with [`PUPIL_SAMPLES`] cells across its diameter (cell
+//!   coverage anti-aliased with 4 × 4 sub-samples) zero-padded to [`GRID`]² (padding
+//!   Q = GRID / PUPIL_SAMPLES), so the PSF cells are λû/(Q·D) wide (D = 2 r_p, û the
+//!   pupil-to-sensor distance along the lens axis, per ray) and the grid spans ±(PUPIL_SAMPLES/2)
+//!   λû/D (≈ ±64 λN, 52 Airy rings: the FFT's periodic wrap of the energy outside is < 0.2 %).
+//! - **Sampling**: the PSF's normalised intensity is a 2-D piecewise-constant distribution (CDF
+//!   of rows, CDF within each row); a sample (a, b) ∈ [0, 1)² gives an offset δ uniformly inside
+//!   the chosen cell. The camera ray for sensor point x̂ is then the ideal ray towards x̂ − δ:
+//!   light reaching x̂ comes from the ideal image point x̂ − δ with probability PSF(δ).
+//! - **Aberrations without diffraction** are geometric: the ray through pupil point ρ⃗ is
+//!   re-aimed at x̂ − ε with ε the transverse ray aberration ([`crate::optics::wavefront`]).
+//!   With diffraction on, the field-independent part (Zernike, W040) is in the PSF and only the
+//!   field-dependent Seidel terms (W131, W222, W220, W311) stay geometric.
+//! - **Channels**: one wavelength serves all three channels with one PSF. With three wavelengths
+//!   (R, G, B) each channel has its own PSF, and the sampler picks the channel: the first PSF
+//!   dimension a selects channel c = ⌊3a⌋ (then reused, rescaled, for the PSF row), the ray
+//!   carries `channel = Some(c)` and weight × 3, and the renderer keeps only that channel of the
+//!   path's colour. The estimator stays unbiased per channel; each channel gets a third of the
+//!   samples. Zernike/Seidel coefficients are waves at the reference wavelength (the single one,
+//!   or the middle, G, entry) and convert to waves at λ_c by λ_ref/λ_c (the optical path
+//!   difference is achromatic).
+//!
+//! # Where this is approximate
+//! - Diffraction and defocus (and the field-dependent Seidel terms) combine by convolution: the
+//!   PSF is taken at best focus and the geometric blur of the pupil sample is convolved on top,
+//!   instead of the exact |FT{P exp(2πi (W + W020 ρ²))}|². The error in encircled energy against
+//!   the exact defocused FFT PSF is measured in `tests/wave_optics.rs` at 0.5 / 1 / 2 waves of
+//!   defocus (README, "Diffraction, aberrations and aperture shape").
+//! - One PSF per wavelength for the whole field: û is per ray, but the pupil is the on-axis one
+//!   (no field-dependent vignetting or pupil distortion in the PSF), and a tilted lens or sensor
+//!   changes only û, not the PSF's shape (the obliquity of the sensor is not applied to δ).
+//! - δ is applied in the lens's transverse plane at the sensor point (the same for ε).
+
+use crate::error::{Error, Result};
+use crate::optics::aperture::{Aperture, ApertureDesc};
+use crate::optics::wavefront::{Seidel, Wavefront, ZernikeTerm};
+use serde::{Deserialize, Serialize};
+
+/// FFT grid size (cells per side).
+pub const GRID: usize = 512;
+/// Pupil cells across the diameter (padding Q = GRID / PUPIL_SAMPLES = 4).
+pub const PUPIL_SAMPLES: usize = 128;
+
+/// One Zernike Standard coefficient as written in a scene.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZernikeCoefficient {
+    pub noll: u32,
+    pub waves: f64,
+}
+
+/// `[camera.optics]`: everything off by default (the plain geometric camera).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OpticsDesc {
+    pub diffraction: bool,
+    /// One wavelength (nm) for all channels, or three (R, G, B); empty = 550 nm.
+    pub wavelength_nm: Vec<f64>,
+    pub zernike_standard: Vec<ZernikeCoefficient>,
+    pub seidel: Seidel,
+    pub aperture: ApertureDesc,
+}
+
+impl OpticsDesc {
+    /// True when nothing is switched on (the camera then takes the geometric fast path).
+    pub fn is_off(&self) -> bool {
+        !self.diffraction && self.zernike_standard.iter().all(|z| z.waves == 0.0) && self.seidel.is_zero() && self.aperture.blades == 0
+    }
+    pub fn wavelengths_nm(&self) -> Vec<f64> {
+        if self.wavelength_nm.is_empty() { vec![550.0] } else { self.wavelength_nm.clone() }
+    }
+    /// The wavelength the coefficients are given at: the single one or the middle (G) entry.
+    pub fn reference_wavelength_nm(&self) -> f64 {
+        let w = self.wavelengths_nm();
+        w[w.len() / 2]
+    }
+    /// Check every value; errors name the key under `camera.optics`.
+    pub fn validate(&self) -> Result<()> {
+        const K: &str = "camera.optics";
+        if !(self.wavelength_nm.is_empty() || self.wavelength_nm.len() == 1 || self.wavelength_nm.len() == 3) {
+            return Err(Error::invalid(format!("{K}.wavelength_nm"), format!("{:?}", self.wavelength_nm), "give one wavelength or three (R, G, B)"));
+        }
+        for (i, w) in self.wavelength_nm.iter().enumerate() {
+            if !(w.is_finite() && (100.0..=20_000.0).contains(w)) {
+                return Err(Error::invalid(format!("{K}.wavelength_nm[{i}]"), w, "must be a wavelength in nm between 100 and 20000"));
+            }
+        }
+        for (i, z) in self.zernike_standard.iter().enumerate() {
+            if !(1..=231).contains(&z.noll) {
+                return Err(Error::invalid(format!("{K}.zernike_standard[{i}].noll"), z.noll, "Noll index must be 1 ..= 231"));
+            }
+            if !(z.waves.is_finite() && z.waves.abs() <= 1000.0) {
+                return Err(Error::invalid(format!("{K}.zernike_standard[{i}].waves"), z.waves, "must be finite, |waves| ≤ 1000"));
+            }
+        }
+        let s = &self.seidel;
+        for (k, v) in [("w040", s.w040), ("w131", s.w131), ("w222", s.w222), ("w220", s.w220), ("w311", s.w311)] {
+            if !(v.is_finite() && v.abs() <= 1000.0) {
+                return Err(Error::invalid(format!("{K}.seidel.{k}"), v, "must be finite, |waves| ≤ 1000"));
+            }
+        }
+        self.aperture.validate(&format!("{K}.aperture"))
+    }
+    pub fn wavefront(&self) -> Wavefront {
+        Wavefront { zernike: self.zernike_standard.iter().map(|z| ZernikeTerm::new(z.noll, z.waves)).collect(), seidel: self.seidel }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// FFT.
+
+/// In-place iterative radix-2 FFT of `re`/`im` (length a power of two) with kernel
+/// exp(sign · 2πi k n / N), unnormalised.
+pub fn fft_in_place(re: &mut [f64], im: &mut [f64], sign: f64) {
+    let n = re.len();
+    assert!(n.is_power_of_two() && im.len() == n);
+    let mut j = 0usize;
+    for i in 1..n {
+        let mut bit = n >> 1;
+        while j & bit != 0 {
+            j ^= bit;
+            bit >>= 1;
+        }
+        j |= bit;
+        if i < j {
+            re.swap(i, j);
+            im.swap(i, j);
+        }
+    }
+    let mut len = 2;
+    while len <= n {
+        let ang = sign * 2.0 * std::f64::consts::PI / len as f64;
+        let half = len / 2;
+        // Twiddles computed directly (not by recurrence) to keep rounding at f64 level.
+        let tw: Vec<(f64, f64)> = (0..half).map(|k| (ang * k as f64).sin_cos()).map(|(s, c)| (c, s)).collect();
+        for start in (0..n).step_by(len) {
+            for (k, &(wr, wi)) in tw.iter().enumerate() {
+                let (a, b) = (start + k, start + k + half);
+                let (xr, xi) = (re[b] * wr - im[b] * wi, re[b] * wi + im[b] * wr);
+                re[b] = re[a] - xr;
+                im[b] = im[a] - xi;
+                re[a] += xr;
+                im[a] += xi;
+            }
+        }
+        len <<= 1;
+    }
+}
+
+/// 2-D FFT of an n × n row-major array (rows, then columns).
+pub fn fft2_in_place(re: &mut [f64], im: &mut [f64], n: usize, sign: f64) {
+    for r in 0..n {
+        fft_in_place(&mut re[r * n..(r + 1) * n], &mut im[r * n..(r + 1) * n], sign);
+    }
+    let (mut cr, mut ci) = (vec![0.0; n], vec![0.0; n]);
+    for c in 0..n {
+        for r in 0..n {
+            cr[r] = re[r * n + c];
+            ci[r] = im[r * n + c];
+        }
+        fft_in_place(&mut cr, &mut ci, sign);
+        for r in 0..n {
+            re[r * n + c] = cr[r];
+            im[r * n + c] = ci[r];
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// PSF.
+
+/// A PSF on a `GRID`² grid of cells, centred: cell (ix, iy) covers offsets
+/// [(ix − GRID/2 − ½)/Q, (ix − GRID/2 + ½)/Q) in units of λû/D (D = 2 r_p), same for y; with
+/// the CDFs for sampling.
+#[derive(Clone, Debug)]
+pub struct Psf {
+    /// Normalised intensity (sums to 1), row-major, row = y.
+    pub intensity: Vec<f64>,
+    /// Cumulative row masses (GRID + 1 entries, last = 1).
+    row_cdf: Vec<f64>,
+    /// Per-row cumulative masses normalised to 1 (GRID × (GRID + 1)).
+    col_cdf: Vec<f64>,
+}
+
+/// Cells per λû/D.
+pub const PADDING: f64 = (GRID / PUPIL_SAMPLES) as f64;
+
+impl Psf {
+    /// The in-focus PSF of `aperture` with wavefront phase `phase_waves(x, y)` (normalised pupil
+    /// coordinates).
+    pub fn new(aperture: &Aperture, phase_waves: &dyn Fn(f64, f64) -> f64) -> Psf {
+        let n = GRID;
+        let dp = 2.0 / PUPIL_SAMPLES as f64; // pupil cell in pupil radii
+        let (mut re, mut im) = (vec![0.0; n * n], vec![0.0; n * n]);
+        let h = PUPIL_SAMPLES / 2 + 1;
+        const SUB: usize = 4;
+        for iy in (n / 2 - h)..(n / 2 + h) {
+            for ix in (n / 2 - h)..(n / 2 + h) {
+                let (x, y) = ((ix as f64 - n as f64 / 2.0) * dp, (iy as f64 - n as f64 / 2.0) * dp);
+                let mut cover = 0usize;
+                for sy in 0..SUB {
+                    for sx in 0..SUB {
+                        let ox = ((sx as f64 + 0.5) / SUB as f64 - 0.5) * dp;
+                        let oy = ((sy as f64 + 0.5) / SUB as f64 - 0.5) * dp;
+                        cover += aperture.contains(x + ox, y + oy) as usize;
+                    }
+                }
+                if cover == 0 {
+                    continue;
+                }
+                let amp = cover as f64 / (SUB * SUB) as f64;
+                let (s, c) = (2.0 * std::f64::consts::PI * phase_waves(x, y)).sin_cos();
+                re[iy * n + ix] = amp * c;
+                im[iy * n + ix] = amp * s;
+            }
+        }
+        // Kernel exp(+2πi k·n/N): the stationary-phase point is then x = −(λû/r_p)∇W, the
+        // transverse ray aberration's sign (see module docs of optics::wavefront).
+        fft2_in_place(&mut re, &mut im, n, 1.0);
+        let mut intensity = vec![0.0; n * n];
+        for ky in 0..n {
+            for kx in 0..n {
+                // Frequency index k ↔ centred cell (k + N/2) mod N.
+                let (cy, cx) = ((ky + n / 2) % n, (kx + n / 2) % n);
+                let v = re[ky * n + kx].powi(2) + im[ky * n + kx].powi(2);
+                intensity[cy * n + cx] = v;
+            }
+        }
+        let total: f64 = intensity.iter().sum();
+        intensity.iter_mut().for_each(|v| *v /= total);
+        let mut row_cdf = vec![0.0; n + 1];
+        let mut col_cdf = vec![0.0; n * (n + 1)];
+        for r in 0..n {
+            let row = &intensity[r * n..(r + 1) * n];
+            let cdf = &mut col_cdf[r * (n + 1)..(r + 1) * (n + 1)];
+            for c in 0..n {
+                cdf[c + 1] = cdf[c] + row[c];
+            }
+            let m = cdf[n];
+            row_cdf[r + 1] = row_cdf[r] + m;
+            if m > 0.0 {
+                cdf.iter_mut().for_each(|v| *v /= m);
+            }
+        }
+        let t = row_cdf[n];
+        row_cdf.iter_mut().for_each(|v| *v /= t);
+        Psf { intensity, row_cdf, col_cdf }
+    }
+
+    /// Offset (units of λû/D) for a sample in [0, 1)²: row from `a`, column within it from `b`,
+    /// uniform inside the cell.
+    pub fn sample(&self, a: f64, b: f64) -> (f64, f64) {
+        let n = GRID;
+        let (r, fr) = invert(&self.row_cdf, a);
+        let (c, fc) = invert(&self.col_cdf[r * (n + 1)..(r + 1) * (n + 1)], b);
+        let off = |i: usize, f: f64| (i as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
+        (off(c, fc), off(r, fr))
+    }
+}
+
+/// Interval i with cdf[i] ≤ u < cdf[i + 1] (skipping empty ones) and the fraction inside it.
+#[inline]
+fn invert(cdf: &[f64], u: f64) -> (usize, f64) {
+    let n = cdf.len() - 1;
+    let i = cdf.partition_point(|&c| c <= u).clamp(1, n) - 1;
+    let (c0, c1) = (cdf[i], cdf[i + 1]);
+    let f = if c1 > c0 { ((u - c0) / (c1 - c0)).clamp(0.0, 1.0 - f64::EPSILON) } else { 0.5 };
+    (i, f)
+}
+
+// ---------------------------------------------------------------------------------------------
+// What the camera holds.
+
+/// The prepared optics of one camera (built by `PupilCamera::with_optics`).
+#[derive(Clone, Debug)]
+pub struct WaveOptics {
+    pub desc: OpticsDesc,
+    pub aperture: Aperture,
+    pub wavefront: Wavefront,
+    /// Reference wavelength (mm) of the coefficients.
+    pub reference_wavelength_mm: f64,
+    /// Per-PSF wavelength (mm): one, or three (R, G, B).
+    pub wavelengths_mm: Vec<f64>,
+    /// Empty without diffraction; else one PSF per entry of `wavelengths_mm`.
+    pub psfs: Vec<Psf>,
+    /// Whether the field-independent wavefront (Zernike, W040) is applied geometrically (no
+    /// diffraction) or lives in the PSF.
+    pub geometric_on_axis: bool,
+    /// Whether any geometric ray aberration is applied at all.
+    pub any_geometric: bool,
+}
+
+impl WaveOptics {
+    pub fn new(desc: &OpticsDesc) -> Result<WaveOptics> {
+        desc.validate()?;
+        let aperture = Aperture::new(&desc.aperture)?;
+        let wavefront = desc.wavefront();
+        let lref = desc.reference_wavelength_nm() * 1e-6;
+        let wavelengths_mm: Vec<f64> = desc.wavelengths_nm().iter().map(|w| w * 1e-6).collect();
+        let psfs = if desc.diffraction {
+            wavelengths_mm
+                .iter()
+                .map(|&l| {
+                    let scale = lref / l;
+                    Psf::new(&aperture, &|x, y| scale * wavefront.eval_on_axis(x, y).0)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let geometric_on_axis = !desc.diffraction && !(wavefront.zernike.iter().all(|t| t.waves == 0.0) && wavefront.seidel.w040 == 0.0);
+        let any_geometric = geometric_on_axis || wavefront.seidel.field_dependent();
+        Ok(WaveOptics { desc: desc.clone(), aperture, wavefront, reference_wavelength_mm: lref, wavelengths_mm, psfs, geometric_on_axis, any_geometric })
+    }
+
+    /// Whether camera samples need the two PSF dimensions.
+    pub fn diffraction(&self) -> bool {
+        !self.psfs.is_empty()
+    }
+
+    /// The geometric wavefront gradient (waves per normalised pupil unit) at pupil (x, y), field h.
+    pub fn geometric_gradient(&self, x: f64, y: f64, h: (f64, f64)) -> (f64, f64) {
+        let (_, gx, gy) = if self.geometric_on_axis { self.wavefront.eval(x, y, h) } else { self.wavefront.seidel.eval(x, y, h, false) };
+        (gx, gy)
+    }
+
+    /// A PSF offset for sample (a, b): (channel, offset in units of λ_c û / D, λ_c in mm).
+    /// `channel` is `None` when one PSF serves all channels.
+    pub fn sample_psf(&self, a: f64, b: f64) -> (Option<u8>, (f64, f64), f64) {
+        if self.psfs.len() == 3 {
+            let t = 3.0 * a;
+            let c = (t.floor() as usize).min(2);
+            (Some(c as u8), self.psfs[c].sample(t - c as f64, b), self.wavelengths_mm[c])
+        } else {
+            (None, self.psfs[0].sample(a, b), self.wavelengths_mm[0])
+        }
+    }
+}
+
+/// Keep channel `c` of an RGB triple (the others 0): the renderer's side of channel selection.
+#[inline]
+pub fn select_channel(rgb: [f32; 3], c: u8) -> [f32; 3] {
+    let mut out = [0.0; 3];
+    out[c as usize] = rgb[c as usize];
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The FFT against a direct DFT on a random-ish vector.
+    #[test]
+    fn fft_matches_dft() {
+        let n = 16;
+        let re0: Vec<f64> = (0..n).map(|i| ((i * 7 + 3) % 11) as f64 - 5.0).collect();
+        let im0: Vec<f64> = (0..n).map(|i| ((i * 5 + 1) % 7) as f64 - 3.0).collect();
+        let (mut re, mut im) = (re0.clone(), im0.clone());
+        fft_in_place(&mut re, &mut im, 1.0);
+        for k in 0..n {
+            let (mut sr, mut si) = (0.0, 0.0);
+            for j in 0..n {
+                let a = 2.0 * std::f64::consts::PI * (k * j) as f64 / n as f64;
+                sr += re0[j] * a.cos() - im0[j] * a.sin();
+                si += re0[j] * a.sin() + im0[j] * a.cos();
+            }
+            assert!((re[k] - sr).abs() < 1e-10 && (im[k] - si).abs() < 1e-10, "bin {k}");
+        }
+    }
+}
