@@ -48,8 +48,8 @@ use crate::optics::wavefront::{Seidel, Wavefront, ZernikeTerm};
 use serde::{Deserialize, Serialize};
 
 /// FFT grid size (cells per side).
-pub const GRID: usize = 512;
-/// Pupil cells across the diameter (padding Q = GRID / PUPIL_SAMPLES = 4).
+pub const GRID: usize = 1024;
+/// Pupil cells across the diameter (padding Q = GRID / PUPIL_SAMPLES = 8).
 pub const PUPIL_SAMPLES: usize = 128;
 
 /// One Zernike Standard coefficient as written in a scene.

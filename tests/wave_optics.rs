@@ -1,0 +1,502 @@
+//! Wave optics of the pupil camera (`[camera.optics]`, src/psf.rs): diffraction PSFs, Zernike and
+//! Seidel aberrations, N-blade apertures, against closed forms and the independent numpy
+//! reference `reference/wave_psf.py` (its outputs in tests/data/wave/, made by
+//! `sh reference/make_wave_data.sh`).
+//!
+//! Point images are measured through the public camera API, end to end: for each camera sample
+//! (pupil point, PSF sample) a 2-D Newton solve finds the sensor point whose generated ray passes
+//! through the object point P (1000 mm in front of the lens). The set of those landing points,
+//! over uniformly distributed samples, is the point's image on the sensor. Radii are in units of
+//! λN, N = û_s / D (û_s: exit pupil → sensor, D the exit-pupil diameter).
+//!
+//! Statistics: the samples are the crate's Sobol sampler (deterministic: the test result is fixed
+//! for the code; the rates below are what an independent random draw of that size would give).
+//! An encircled-energy fraction from n samples has standard error ≤ 0.5/√n; with n = 2^17 that
+//! is 0.0014, so a 1 % tolerance is ≥ 7σ: false-alarm rate < 3e-12 per compared radius
+//! (< 1e-9 over all radii of all tests), leaving the rest of the 1 % for the PSF grid
+//! discretisation (≤ 0.3 % measured, README).
+
+use glam::{DMat4, DVec2, DVec3};
+use std::f64::consts::PI;
+use tiltlens::camera::{PupilCamera, Radiometry};
+use tiltlens::optics::aperture::ApertureDesc;
+use tiltlens::optics::wavefront::Seidel;
+use tiltlens::optics::{LensPose, PupilLens, Rotation, SensorPose};
+use tiltlens::psf::{OpticsDesc, ZernikeCoefficient};
+use tiltlens::sampler::{PixelSampler, SamplerKind};
+use tiltlens::sensor_grid::SensorGrid;
+
+const P: DVec3 = DVec3::new(0.0, 0.0, -1000.0);
+const LAMBDA_MM: f64 = 550e-6;
+const PITCH_MM: f64 = 0.0005;
+const SIZE_PX: u32 = 4000;
+
+/// The paper's lens (f = 24 mm, m_p = 1, 10 mm pupils); û_i of the point P.
+fn lens() -> (PupilLens, f64) {
+    let lens = PupilLens::default();
+    let ui = lens.image_distance_from_exit_pupil(P.z - lens.entrance_pupil_mm).unwrap();
+    (lens, ui)
+}
+
+/// Sensor distance from the exit pupil for W020 waves of defocus of P's image: the paraxial
+/// defocus of a spherical wave converging to û_i seen at û_s is W020 = (a²/2)(1/û_s − 1/û_i).
+fn sensor_for_defocus(w020_waves: f64) -> f64 {
+    let (lens, ui) = lens();
+    let a = 0.5 * lens.exit_pupil_diameter_mm();
+    1.0 / (1.0 / ui + 2.0 * w020_waves * LAMBDA_MM / (a * a))
+}
+
+fn camera(us: f64, optics: &OpticsDesc) -> PupilCamera {
+    let (lens, _) = lens();
+    let sensor = SensorPose::new(lens.exit_pupil_mm + us, Rotation::IDENTITY).unwrap();
+    let grid = SensorGrid::new(PITCH_MM, SIZE_PX, SIZE_PX).unwrap();
+    PupilCamera::new(lens, LensPose { rotation: Rotation::IDENTITY }, sensor, grid, Radiometry::Irradiance, DMat4::IDENTITY)
+        .unwrap()
+        .with_optics(optics)
+        .unwrap()
+}
+
+/// The sensor point ({I}, mm) whose ray for this sample passes through `p`, by Newton on the
+/// ray's crossing of the plane z = p.z (finite-difference Jacobian). Also the ray's channel.
+fn land(cam: &PupilCamera, p: DVec3, pu: f64, pv: f64, psf: (f64, f64)) -> Option<(DVec2, Option<u8>)> {
+    let miss = |c: DVec2| -> Option<(DVec2, Option<u8>)> {
+        let r = cam.generate_ray_psf(c.x, c.y, pu, pv, psf)?;
+        let t = (p.z - r.origin.z) / r.direction.z;
+        let q = r.origin + r.direction * t;
+        Some((DVec2::new(q.x - p.x, q.y - p.y), r.channel))
+    };
+    let mut c = DVec2::splat(SIZE_PX as f64 / 2.0);
+    let h = 1e-2;
+    for _ in 0..20 {
+        let (r0, ch) = miss(c)?;
+        if r0.length() < 1e-9 {
+            return Some((cam.grid.sensor_from_pixel(c.x, c.y), ch));
+        }
+        let jx = (miss(c + DVec2::new(h, 0.0))?.0 - r0) / h;
+        let jy = (miss(c + DVec2::new(0.0, h))?.0 - r0) / h;
+        let det = jx.x * jy.y - jy.x * jx.y;
+        let d = DVec2::new(-(jy.y * r0.x - jy.x * r0.y) / det, -(-jx.y * r0.x + jx.x * r0.y) / det);
+        c += d;
+    }
+    None
+}
+
+/// Landing points of `n` Sobol samples (pupil: dims 0–1, PSF: dims 2–3), relative to the ideal
+/// image point (the geometric camera's chief-ray landing point: the same for every case here).
+fn point_image(cam: &PupilCamera, p: DVec3, n: u64) -> Vec<(DVec2, Option<u8>)> {
+    let ideal = land(&camera(lens().1, &OpticsDesc::default()), p, 0.5, 0.5, (0.5, 0.5)).unwrap().0;
+    let mut s = PixelSampler::new(SamplerKind::Sobol, 0, 0, 7);
+    (0..n)
+        .map(|i| {
+            s.start_sample(i);
+            let (pu, pv) = s.next_2d();
+            let psf = s.next_2d();
+            let (x, c) = land(cam, p, pu, pv, psf).expect("landing point");
+            (x - ideal, c)
+        })
+        .collect()
+}
+
+/// Encircled energy at radius r (units of `unit` mm) of offsets `d`.
+fn ee(d: &[DVec2], unit: f64, r: f64) -> f64 {
+    d.iter().filter(|v| v.length() <= r * unit).count() as f64 / d.len() as f64
+}
+
+/// λN of the camera at sensor distance û_s.
+fn lambda_n(us: f64, lambda_mm: f64) -> f64 {
+    lambda_mm * us / lens().0.exit_pupil_diameter_mm()
+}
+
+/// J_n(x) = (1/π)∫₀^π cos(nτ − x sin τ) dτ (Simpson, 2000 intervals: error ≪ 1e-9 for x < 30).
+fn bessel_j(n: i32, x: f64) -> f64 {
+    let m = 2000;
+    let h = PI / m as f64;
+    let f = |t: f64| (n as f64 * t - x * t.sin()).cos();
+    let mut s = f(0.0) + f(PI);
+    for i in 1..m {
+        s += if i % 2 == 1 { 4.0 } else { 2.0 } * f(i as f64 * h);
+    }
+    s * h / 3.0 / PI
+}
+
+/// Airy encircled energy (Born & Wolf §8.5.2): 1 − J0²(v) − J1²(v), v = π r / (λN).
+fn airy_ee(r_lambda_n: f64) -> f64 {
+    let v = PI * r_lambda_n;
+    1.0 - bessel_j(0, v).powi(2) - bessel_j(1, v).powi(2)
+}
+
+/// The Airy pattern's median radius (λN), by bisection of [`airy_ee`] = 1/2 (0.5348).
+fn airy_r50() -> f64 {
+    let (mut lo, mut hi) = (0.3, 0.8);
+    for _ in 0..50 {
+        let m = 0.5 * (lo + hi);
+        if airy_ee(m) > 0.5 { hi = m } else { lo = m }
+    }
+    0.5 * (lo + hi)
+}
+
+/// A reference curve from tests/data/wave.
+fn reference(name: &str) -> (Vec<f64>, Vec<f64>) {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/wave").join(name);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let f = |k: &str| v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<f64>>();
+    (f("radius_lambda_n"), f("encircled_energy"))
+}
+
+/// Largest |EE_render − EE_reference| over the reference radii in [0.1, r_max] λN.
+fn max_ee_error(d: &[DVec2], unit: f64, refc: &(Vec<f64>, Vec<f64>), r_max: f64) -> (f64, f64) {
+    let mut worst = (0.0, 0.0);
+    for (&r, &e) in refc.0.iter().zip(&refc.1) {
+        if r < 0.1 || r > r_max {
+            continue;
+        }
+        let err = (ee(d, unit, r) - e).abs();
+        if err > worst.0 {
+            worst = (err, r);
+        }
+    }
+    worst
+}
+
+fn diffraction() -> OpticsDesc {
+    OpticsDesc { diffraction: true, wavelength_nm: vec![550.0], ..Default::default() }
+}
+
+fn offsets(v: &[(DVec2, Option<u8>)]) -> Vec<DVec2> {
+    v.iter().map(|x| x.0).collect()
+}
+
+const N: u64 = 1 << 17;
+
+/// In focus, no aberration: the Airy pattern. EE at the first dark ring (1.2197 λN) is 83.8 %,
+/// and the whole curve (0.1 … 8 λN) is within 1 % of the closed form.
+#[test]
+fn airy_pattern_in_focus() {
+    let (_, ui) = lens();
+    let cam = camera(ui, &diffraction());
+    let d = offsets(&point_image(&cam, P, N));
+    let u = lambda_n(ui, LAMBDA_MM);
+    let ring = ee(&d, u, 1.2197);
+    assert!((ring - 0.838).abs() < 0.01, "EE at the first dark ring {ring}");
+    let mut worst: (f64, f64) = (0.0, 0.0);
+    for k in 1..=80 {
+        let r = k as f64 * 0.1;
+        let err = (ee(&d, u, r) - airy_ee(r)).abs();
+        if err > worst.0 {
+            worst = (err, r);
+        }
+    }
+    eprintln!("airy: EE(1.2197 λN) = {ring:.4}; max |EE − Airy| = {:.4} at r = {:.1} λN", worst.0, worst.1);
+    assert!(worst.0 < 0.01, "max EE error {worst:?}");
+    // And against the numpy reference (which is itself within 0.3 % of the closed form).
+    let w = max_ee_error(&d, u, &reference("airy.json"), 8.0);
+    eprintln!("airy vs reference: max {:.4} at {:.2} λN", w.0, w.1);
+    assert!(w.0 < 0.01);
+}
+
+/// Z11 = 0.126 waves (the paper's Zemax setting) in focus against the numpy reference.
+#[test]
+fn zernike_11_in_focus_matches_fft_reference() {
+    let (_, ui) = lens();
+    let optics = OpticsDesc { zernike_standard: vec![ZernikeCoefficient { noll: 11, waves: 0.126 }], ..diffraction() };
+    let d = offsets(&point_image(&camera(ui, &optics), P, N));
+    let w = max_ee_error(&d, lambda_n(ui, LAMBDA_MM), &reference("z11_0126.json"), 8.0);
+    eprintln!("Z11 = 0.126: max |EE − reference| = {:.4} at {:.2} λN", w.0, w.1);
+    assert!(w.0 < 0.01, "{w:?}");
+    // It must differ measurably from the unaberrated pattern (the test can fail).
+    let airy = reference("airy.json");
+    let z = reference("z11_0126.json");
+    let diff = airy.1.iter().zip(&z.1).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(diff > 0.03, "Z11 reference too close to Airy: {diff}");
+}
+
+/// Defocus: the renderer convolves the best-focus PSF with the geometric blur of the pupil
+/// sample (src/psf.rs). (1) That is what it computes: its encircled energy matches the numpy
+/// reference's own convolution (`--convolve-defocus-waves`) within 1 %. (2) How far that
+/// approximation is from the exact FFT of the defocused pupil: measured max |ΔEE| 0.190 / 0.171
+/// / 0.126 at 0.5 / 1 / 2 waves (the numpy convolution alone gives 0.184 / 0.170 / 0.126, so
+/// this is the approximation, not the sampling); bounds = measured + 0.01 (statistics 7σ and
+/// the PSF grid's ≤ 0.5 %), so a regression of the approximation or the defocus scale fails.
+#[test]
+fn defocus_convolution_against_exact_fft() {
+    for (w020, tag, measured) in [(0.5, "0.5", 0.190), (1.0, "1", 0.171), (2.0, "2", 0.126)] {
+        let us = sensor_for_defocus(w020);
+        let d = offsets(&point_image(&camera(us, &diffraction()), P, N));
+        let u = lambda_n(us, LAMBDA_MM);
+        let conv = max_ee_error(&d, u, &reference(&format!("defocus_conv_{tag}.json")), 12.0);
+        let exact = max_ee_error(&d, u, &reference(&format!("defocus_{tag}.json")), 12.0);
+        eprintln!("defocus {w020} waves: max |EE − convolution reference| = {:.4} at {:.2} λN; max |EE − exact FFT| = {:.4} at {:.2} λN", conv.0, conv.1, exact.0, exact.1);
+        assert!(conv.0 < 0.01, "{w020} waves vs the convolution reference: {conv:?}");
+        assert!(exact.0 < measured + 0.01, "{w020} waves vs exact: {exact:?}");
+    }
+}
+
+/// Per-channel wavelengths: each channel's median radius scales with its wavelength (within 1 %),
+/// the three channels are picked equally often, and each ray of channel c carries weight × 3.
+#[test]
+fn per_channel_psf_width_scales_with_wavelength() {
+    let (_, ui) = lens();
+    let wl = [610.0, 550.0, 465.0];
+    let optics = OpticsDesc { diffraction: true, wavelength_nm: wl.to_vec(), ..Default::default() };
+    let cam = camera(ui, &optics);
+    let v = point_image(&cam, P, 1 << 18);
+    let mut r50 = [0.0; 3];
+    for c in 0..3u8 {
+        let mut r: Vec<f64> = v.iter().filter(|x| x.1 == Some(c)).map(|x| x.0.length()).collect();
+        let frac = r.len() as f64 / v.len() as f64;
+        assert!((frac - 1.0 / 3.0).abs() < 0.01, "channel {c} fraction {frac}");
+        r.sort_by(f64::total_cmp);
+        r50[c as usize] = r[r.len() / 2] / lambda_n(ui, wl[c as usize] * 1e-6);
+    }
+    eprintln!("median radius / (λ_c N): {r50:?} (Airy: 0.5348)");
+    for c in 0..3 {
+        assert!((r50[c] / r50[1] - 1.0).abs() < 0.01, "{r50:?}");
+        // Airy EE = 0.5 (1 − J0² − J1² = 1/2, solved by bisection with the quadrature above).
+        assert!((r50[c] / airy_r50() - 1.0).abs() < 0.01, "{r50:?}");
+    }
+    let ray = cam.generate_ray_psf(2000.0, 2000.0, 0.3, 0.6, (0.5, 0.5)).unwrap();
+    let geo = camera(ui, &OpticsDesc::default()).generate_ray(2000.0, 2000.0, 0.3, 0.6).unwrap();
+    assert_eq!(ray.channel, Some(1));
+    assert!((ray.weight / geo.weight - 3.0).abs() < 1e-6, "{} vs {}", ray.weight, geo.weight);
+}
+
+/// Diffraction off, Seidel W040: the point image's RMS spot radius equals the transverse ray
+/// aberration's, |ε| = (û/r_p) λ 4 W040 ρ³ → RMS = 2 (û/r_p) λ W040 (⟨ρ⁶⟩ = 1/4 over the
+/// disk), within 1 %. (Sobol pupil samples: the RMS of ρ⁶ from 2^17 random samples would have
+/// relative standard error 0.18 %, so 1 % is > 5σ: false-alarm rate < 1e-7.)
+#[test]
+fn seidel_w040_rms_spot_radius() {
+    let (lens, ui) = lens();
+    let w040 = 0.5;
+    let optics = OpticsDesc { seidel: Seidel { w040, ..Default::default() }, ..Default::default() };
+    let d = offsets(&point_image(&camera(ui, &optics), P, N));
+    let rms = (d.iter().map(|v| v.length_squared()).sum::<f64>() / d.len() as f64).sqrt();
+    let a = 0.5 * lens.exit_pupil_diameter_mm();
+    let want = 2.0 * ui / a * LAMBDA_MM * w040;
+    eprintln!("W040 = {w040}: RMS spot {rms:.6e} mm, analytic {want:.6e} mm ({:+.3} %)", 100.0 * (rms / want - 1.0));
+    assert!((rms / want - 1.0).abs() < 0.01, "{rms} vs {want}");
+}
+
+/// Diffraction off, W311 (distortion) on an off-axis point: every ray of the point lands shifted
+/// by ε = −(û/r_p) λ W311 H³ along the field direction (H = image height / sensor half-diagonal).
+#[test]
+fn seidel_w311_shifts_off_axis_image() {
+    let (lens, ui) = lens();
+    let w311 = 2.0;
+    let optics = OpticsDesc { seidel: Seidel { w311, ..Default::default() }, ..Default::default() };
+    let p = DVec3::new(15.0, -10.0, -1000.0);
+    let cam = camera(ui, &optics);
+    let geo = camera(ui, &OpticsDesc::default());
+    let ideal = land(&geo, p, 0.5, 0.5, (0.5, 0.5)).unwrap().0;
+    let got = land(&cam, p, 0.2, 0.7, (0.5, 0.5)).unwrap().0;
+    // Image point in the lens frame: {I} axes are the camera's x, y (untilted sensor).
+    let h_max = 0.5 * (SIZE_PX as f64 * PITCH_MM) * 2f64.sqrt();
+    // The camera evaluates ε at the sensor point the ray serves (the landing point x̂): the ray
+    // is the ideal one towards x̂ − ε(x̂), so x̂ = ideal + ε(x̂).
+    let hv = got / h_max;
+    let a = 0.5 * lens.exit_pupil_diameter_mm();
+    let eps = -(ui / a) * LAMBDA_MM * w311 * hv.length().powi(2) * hv;
+    let err = (got - ideal - eps).length();
+    eprintln!("W311: shift {:?} mm, expected {eps:?}", got - ideal);
+    assert!(eps.length() > 1e-4, "the shift must be measurable: {eps:?}");
+    // 1e-6 relative: the Newton solve stops at 1e-9 mm object-side miss distance.
+    assert!(err < 1e-6 * eps.length() + 1e-10, "{err} vs |ε| {}", eps.length());
+}
+
+/// Monotone-chain convex hull area.
+fn hull_area(pts: &[DVec2]) -> f64 {
+    let mut p: Vec<DVec2> = pts.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    let cross = |o: DVec2, a: DVec2, b: DVec2| (a - o).perp_dot(b - o);
+    let mut h: Vec<DVec2> = Vec::new();
+    for pass in 0..2 {
+        let start = h.len();
+        let it: Box<dyn Iterator<Item = &DVec2>> = if pass == 0 { Box::new(p.iter()) } else { Box::new(p.iter().rev()) };
+        for &q in it {
+            while h.len() >= start + 2 && cross(h[h.len() - 2], h[h.len() - 1], q) <= 0.0 {
+                h.pop();
+            }
+            h.push(q);
+        }
+        h.pop();
+    }
+    0.5 * (0..h.len()).map(|i| h[i].perp_dot(h[(i + 1) % h.len()])).sum::<f64>()
+}
+
+/// A defocused point through an N-blade aperture images to the (inverted, scaled) N-gon: area
+/// (convex hull) and orientation (phase of Σ r^(2N) e^(iNφ), which peaks at the vertices)
+/// within 1 % (of the area; of the 360°/N symmetry period).
+#[test]
+fn defocused_point_images_to_the_aperture_polygon() {
+    let (lens, ui) = lens();
+    let us = ui * 1.02;
+    let a = 0.5 * lens.exit_pupil_diameter_mm();
+    for (blades, rot) in [(6u32, 10.0f64), (5, 7.0)] {
+        let optics = OpticsDesc { aperture: ApertureDesc { blades, rotation_deg: rot, curvature: 0.0 }, ..Default::default() };
+        let d = offsets(&point_image(&camera(us, &optics), P, 1 << 16));
+        // Rays from the pupil converge to û_i and spread again: scale (û_s − û_i)/û_i, inverted.
+        let s = (us - ui) / ui;
+        let nf = blades as f64;
+        let want_area = (s * a).powi(2) * 0.5 * nf * (2.0 * PI / nf).sin();
+        let area = hull_area(&d);
+        let m = d.iter().fold(DVec2::ZERO, |acc, v| {
+            let (r, phi) = (v.length(), v.y.atan2(v.x));
+            acc + (r / (s * a)).powf(2.0 * nf) * DVec2::new((nf * phi).cos(), (nf * phi).sin())
+        });
+        let got_deg = (m.y.atan2(m.x) / nf).to_degrees();
+        let want_deg = rot + 180.0;
+        let period = 360.0 / nf;
+        let dev = ((got_deg - want_deg) / period + 0.5).rem_euclid(1.0) - 0.5;
+        eprintln!("{blades} blades: area {area:.6e} vs {want_area:.6e} ({:+.3} %), orientation off by {:.4} of the period", 100.0 * (area / want_area - 1.0), dev);
+        assert!((area / want_area - 1.0).abs() < 0.01, "{blades}: area {area} vs {want_area}");
+        assert!(dev.abs() < 0.01, "{blades}: orientation {got_deg} vs {want_deg}");
+    }
+}
+
+/// The in-focus diffraction PSF of the 6-blade aperture against the FFT reference (within 1 %).
+#[test]
+fn hexagon_diffraction_matches_fft_reference() {
+    let (_, ui) = lens();
+    let optics = OpticsDesc { aperture: ApertureDesc { blades: 6, rotation_deg: 0.0, curvature: 0.0 }, ..diffraction() };
+    let d = offsets(&point_image(&camera(ui, &optics), P, N));
+    let w = max_ee_error(&d, lambda_n(ui, LAMBDA_MM), &reference("hex6.json"), 8.0);
+    eprintln!("hexagon: max |EE − reference| = {:.4} at {:.2} λN", w.0, w.1);
+    assert!(w.0 < 0.01, "{w:?}");
+}
+
+/// Through the render driver: with per-channel diffraction and a 6-blade aperture, a uniform
+/// white scene keeps its level per channel (channel selection × 3 is unbiased) at the aperture's
+/// area fraction of the geometric camera's level, and the image is bit-identical at 1 and 2
+/// threads. Tolerance 2 %: the per-sample value 3·w·[channel] has relative std √2, over
+/// 64 × 64 × 16 samples that is 0.55 % (MC; Sobol stratifies the channel choice): 2 % ≥ 3.6σ
+/// for the image mean, false-alarm rate < 3e-4 per channel.
+#[test]
+fn render_driver_uniform_scene_and_determinism() {
+    use tiltlens::film::PathSample;
+    use tiltlens::render::{render, RenderOptions};
+    let (_, ui) = lens();
+    let mk = |optics: &OpticsDesc| {
+        let (lens, _) = lens();
+        let sensor = SensorPose::new(lens.exit_pupil_mm + ui, Rotation::IDENTITY).unwrap();
+        let grid = SensorGrid::new(0.1, 64, 64).unwrap();
+        PupilCamera::new(lens, LensPose { rotation: Rotation::from_tilts_deg(4.0, 0.0).unwrap() }, sensor, grid, Radiometry::Irradiance, DMat4::IDENTITY).unwrap().with_optics(optics).unwrap()
+    };
+    let optics = OpticsDesc {
+        diffraction: true,
+        wavelength_nm: vec![610.0, 550.0, 465.0],
+        zernike_standard: vec![ZernikeCoefficient { noll: 11, waves: 0.126 }],
+        aperture: ApertureDesc { blades: 6, rotation_deg: 0.0, curvature: 0.0 },
+        ..Default::default()
+    };
+    let wave = mk(&optics);
+    let geo = mk(&OpticsDesc::default());
+    let run = |cam: &PupilCamera, threads: usize| {
+        let opts = RenderOptions { spp: 16, seed: 3, threads: Some(threads), ..Default::default() };
+        render(cam, &opts, |_, _| PathSample::miss([1.0; 3])).unwrap()
+    };
+    let mean = |r: &tiltlens::render::RenderResult| {
+        let mut m = [0.0f64; 3];
+        for p in &r.film.pixels {
+            for c in 0..3 {
+                m[c] += p.mean[c] / r.film.pixels.len() as f64;
+            }
+        }
+        m
+    };
+    let (w1, g) = (run(&wave, 1), run(&geo, 1));
+    let (mw, mg) = (mean(&w1), mean(&g));
+    let frac = 1.5 * 3f64.sqrt() / PI;
+    eprintln!("uniform scene: wave {mw:?}, geometric {mg:?} × area fraction {frac:.5}");
+    for c in 0..3 {
+        assert!((mw[c] / (mg[c] * frac) - 1.0).abs() < 0.02, "channel {c}: {mw:?} vs {mg:?}");
+    }
+    let w2 = run(&wave, 2);
+    let bits = |r: &tiltlens::render::RenderResult| r.film.pixels.iter().flat_map(|p| p.mean.iter().map(|v| v.to_bits())).collect::<Vec<u64>>();
+    assert_eq!(bits(&w1), bits(&w2), "thread count changed the image");
+}
+
+/// `[camera.optics]` in a scene file: parsed into CameraDesc (and so into sidecars), defaults
+/// off, and bad keys / values are errors naming the key.
+#[test]
+fn scene_keys_and_errors() {
+    use tiltlens::scene::description::load_scene_file;
+    let base = r#"
+[camera.lens]
+focal_length_mm = 24.0
+f_number = 4.0
+[camera.sensor]
+focus_mm = 1000.0
+pixel_pitch_mm = 0.01
+width_px = 16
+height_px = 12
+"#;
+    let load = |extra: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("scene.toml");
+        std::fs::write(&p, format!("{base}{extra}")).unwrap();
+        load_scene_file(&p).map(|s| s.camera_desc.optics)
+    };
+    assert_eq!(load("").unwrap(), OpticsDesc::default());
+    let o = load(
+        r#"
+[camera.optics]
+diffraction = true
+wavelength_nm = [610, 550, 465]
+zernike_standard = [{ noll = 11, waves = 0.126 }]
+seidel = { w040 = 0.5, w131 = 0.1 }
+aperture = { blades = 6, rotation_deg = 15, curvature = 0.25 }
+"#,
+    )
+    .unwrap();
+    assert!(o.diffraction);
+    assert_eq!(o.wavelength_nm, vec![610.0, 550.0, 465.0]);
+    assert_eq!(o.zernike_standard, vec![ZernikeCoefficient { noll: 11, waves: 0.126 }]);
+    assert_eq!((o.seidel.w040, o.seidel.w131, o.seidel.w222), (0.5, 0.1, 0.0));
+    assert_eq!(o.aperture, ApertureDesc { blades: 6, rotation_deg: 15.0, curvature: 0.25 });
+    assert_eq!(load("[camera.optics]
+wavelength_nm = 633
+").unwrap().wavelength_nm, vec![633.0]);
+    for (extra, key) in [
+        ("[camera.optics]
+bogus = 1
+", "camera.optics.bogus"),
+        ("[camera.optics]
+diffraction = 1
+", "camera.optics.diffraction"),
+        ("[camera.optics]
+wavelength_nm = [500, 600]
+", "camera.optics.wavelength_nm"),
+        ("[camera.optics]
+wavelength_nm = -5
+", "camera.optics.wavelength_nm[0]"),
+        ("[camera.optics]
+zernike_standard = [{ noll = 0, waves = 1 }]
+", "camera.optics.zernike_standard[0].noll"),
+        ("[camera.optics]
+zernike_standard = [{ noll = 4, wave = 1 }]
+", "camera.optics.zernike_standard[0].wave"),
+        ("[camera.optics]
+seidel = { w050 = 1 }
+", "camera.optics.seidel.w050"),
+        ("[camera.optics]
+seidel = { w040 = nan }
+", "camera.optics.seidel.w040"),
+        ("[camera.optics]
+aperture = { blades = 2 }
+", "camera.optics.aperture.blades"),
+        ("[camera.optics]
+aperture = { blades = 6, curvature = 1.5 }
+", "camera.optics.aperture.curvature"),
+    ] {
+        match load(extra) {
+            Err(tiltlens::Error::InvalidParameter { key: k, .. }) => assert_eq!(k, key, "{extra}"),
+            other => panic!("{extra}: expected InvalidParameter naming {key}, got {other:?}"),
+        }
+    }
+    match load("[camera.optics]
+zernike_standard = [{ noll = 4 }]
+") {
+        Err(tiltlens::Error::MissingKey { key, .. }) => assert_eq!(key, "camera.optics.zernike_standard[0].waves"),
+        other => panic!("{other:?}"),
+    }
+}
