@@ -100,6 +100,14 @@ struct FastMaps {
     /// Lens axis and sensor normal in {C} (weights).
     axis: DVec3,
     sensor_normal: DVec3,
+    /// Wave optics: the lens's transverse axes in {C}, 1 / sensor half-diagonal (the Seidel
+    /// field normalisation), and the change of the world conjugate X per mm of target shift
+    /// along each transverse axis (linear: X is the collineation of a homogeneous point).
+    lens_x: DVec3,
+    lens_y: DVec3,
+    inv_h_max: f64,
+    x_sx: DVec4,
+    x_sy: DVec4,
 }
 
 impl FastMaps {
@@ -130,7 +138,13 @@ impl FastMaps {
         let (ey, ehy) = e_at(0.0, 1.0);
         let lin = glam::DMat3::from_mat4(*world_from_camera);
         let axis_world = lin.inverse().transpose() * r.z_axis;
+        let m = *world_from_camera * *object_from_image;
         FastMaps {
+            lens_x: r.x_axis,
+            lens_y: r.y_axis,
+            inv_h_max: 2.0 / grid.width_mm().hypot(grid.height_mm()),
+            x_sx: m * r.x_axis.extend(0.0),
+            x_sy: m * r.y_axis.extend(0.0),
             x0,
             x_col: x_at(1.0, 0.0) - x0,
             x_row: x_at(0.0, 1.0) - x0,
@@ -228,25 +242,22 @@ impl PupilCamera {
 
     /// The wave-optics ray: pupil point from the aperture shape, the sensor point re-aimed by the
     /// transverse ray aberration ε and the PSF offset δ (the ideal ray through ê towards x̂ − ε − δ;
-    /// see [`crate::psf`]), in the lens's transverse plane; per-ray collineation (no fast maps).
+    /// see [`crate::psf`]), both in the lens's transverse plane. Uses the affine fast maps: a
+    /// shift s of the target point moves the homogeneous conjugate by s.x·X_sx + s.y·X_sy.
     #[cold]
     fn generate_ray_wave(&self, w: &WaveOptics, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64)) -> Option<CameraRay> {
-        let r = &self.lens_pose.rotation.0;
-        let axis = r.z_axis;
-        let s = self.grid.sensor_from_pixel(col, row);
-        let xh = self.sensor.camera_from_sensor(s.x, s.y);
+        let f = &self.fast;
         let (dx, dy) = if w.aperture.is_disk() { concentric_disk_fast(pupil_u, pupil_v) } else { w.aperture.sample(pupil_u, pupil_v) };
+        let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
+        let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
+        // The sensor point relative to the exit pupil in the lens frame: û (axial) and the field.
+        let rel = xh - self.exit_pupil;
+        let uh = rel.dot(f.axis);
         let a = self.exit_pupil_radius_mm;
-        let off = *r * (DVec3::new(dx, dy, 0.0) * a);
-        let e_hat = self.exit_pupil + off;
-        let e = self.entrance_pupil + off / self.lens.pupil_magnification;
-        // The sensor point in the lens frame relative to the exit pupil: û (axial) and the field.
-        let q = r.transpose() * (xh - self.exit_pupil);
-        let uh = q.z;
         let mut shift = (0.0, 0.0);
         if w.any_geometric {
-            let h_max = 0.5 * self.grid.width_mm().hypot(self.grid.height_mm());
-            let g = w.geometric_gradient(dx, dy, (q.x / h_max, q.y / h_max));
+            let (hx, hy) = (rel.dot(f.lens_x) * f.inv_h_max, rel.dot(f.lens_y) * f.inv_h_max);
+            let g = w.geometric_gradient(dx, dy, (hx, hy));
             shift = crate::optics::wavefront::transverse_ray_aberration_mm(g, w.reference_wavelength_mm, uh, a);
         }
         let mut channel = None;
@@ -257,19 +268,21 @@ impl PupilCamera {
             shift.1 += d.1 * k;
             channel = c;
         }
-        let target = xh - *r * DVec3::new(shift.0, shift.1, 0.0);
-        let xo: DVec4 = self.world_from_camera * (self.object_from_image * target.extend(1.0));
-        let e_world = self.world_from_camera.transform_point3(e);
-        let d = line_into_scene(xo, e_world, self.fast.axis_world)?;
+        // Target x̂ − shift: its conjugate is X(x̂) − shift.x X_sx − shift.y X_sy.
+        let x = f.x0 + f.x_col * col + f.x_row * row - f.x_sx * shift.0 - f.x_sy * shift.1;
+        let d = line_into_scene(x, e, f.axis_world)?;
         let mut weight = match self.radiometry {
             Radiometry::Radiance => 1.0,
             // A smaller (polygonal) pupil passes proportionally less light.
-            Radiometry::Irradiance => irradiance_weight(xh - e_hat, self.sensor.normal(), axis, self.irradiance_norm)? * w.aperture.area_fraction,
+            Radiometry::Irradiance => {
+                let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
+                irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)? * w.aperture.area_fraction
+            }
         };
         if channel.is_some() {
             weight *= 3.0;
         }
-        (weight.is_finite() && d.is_finite() && e_world.is_finite()).then_some(CameraRay { origin: e_world, direction: d, weight, channel })
+        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight, channel })
     }
 
     /// The camera ray for continuous pixel position (col, row) and a pupil sample in [0, 1)².

@@ -500,3 +500,58 @@ zernike_standard = [{ noll = 4 }]
         other => panic!("{other:?}"),
     }
 }
+
+/// Tilted lens (m_p = 2, pivot off the pupils) and tilted sensor, rotated camera placement, all
+/// Seidel terms, no diffraction: every wave-optics ray equals the one built here by the per-ray
+/// route — the ideal object-side line through e = E + R(a ρ⃗)/m_p and the collineation
+/// conjugate of x̂ − R(ε, 0), ε = −(û/r_p) λ ∇W with û and the field taken in the lens frame —
+/// to 1e-9 (the two are f64 evaluations of the same formulas in a different order).
+#[test]
+fn tilted_lens_and_sensor_rays_match_the_per_ray_construction() {
+    use tiltlens::optics::imaging::{inverse_collineation, pupil_centres};
+    use tiltlens::optics::wavefront::transverse_ray_aberration_mm;
+    let mut lens = PupilLens::default();
+    lens.pupil_magnification = 2.0;
+    lens.entrance_pupil_mm = 5.0;
+    let pose = LensPose { rotation: Rotation::from_tilts_deg(6.0, -2.0).unwrap() };
+    let sensor = SensorPose::new(lens.exit_pupil_mm + 24.6, Rotation::from_tilts_deg(3.0, 1.5).unwrap()).unwrap();
+    let grid = SensorGrid::new(0.02, 320, 240).unwrap();
+    let world = DMat4::from_rotation_translation(glam::DQuat::from_euler(glam::EulerRot::XYZ, 0.2, -0.5, 0.9), DVec3::new(5.0, -7.0, 100.0));
+    let seidel = Seidel { w040: 0.7, w131: -0.4, w222: 0.3, w220: 0.2, w311: 0.5 };
+    let optics = OpticsDesc { seidel, zernike_standard: vec![ZernikeCoefficient { noll: 8, waves: 0.3 }], ..Default::default() };
+    let cam = PupilCamera::new(lens, pose, sensor, grid.clone(), Radiometry::Irradiance, world).unwrap().with_optics(&optics).unwrap();
+    let r = pose.rotation.0;
+    let (ep, xp) = pupil_centres(&lens, &pose);
+    let a = 0.5 * lens.exit_pupil_diameter_mm();
+    let coll = inverse_collineation(&lens, &pose);
+    let wf = optics.wavefront();
+    let h_max = 0.5 * grid.width_mm().hypot(grid.height_mm());
+    let mut checked = 0;
+    let mut max_shift: f64 = 0.0;
+    for k in 0..500u32 {
+        let f = |m: u32| ((k.wrapping_mul(2_654_435_761).wrapping_add(m * 40_503)) % 10_007) as f64 / 10_007.0;
+        let (col, row, pu, pv) = (320.0 * f(1), 240.0 * f(2), f(3), f(4));
+        let Some(ray) = cam.generate_ray(col, row, pu, pv) else { continue };
+        let (dx, dy) = tiltlens::camera::concentric_disk(pu, pv);
+        let s = grid.sensor_from_pixel(col, row);
+        let xh = sensor.camera_from_sensor(s.x, s.y);
+        let q = r.transpose() * (xh - xp);
+        let (_, gx, gy) = wf.eval(dx, dy, (q.x / h_max, q.y / h_max));
+        let eps = transverse_ray_aberration_mm((gx, gy), LAMBDA_MM, q.z, a);
+        max_shift = max_shift.max(eps.0.hypot(eps.1));
+        let target = xh - r * DVec3::new(eps.0, eps.1, 0.0);
+        let x = coll * target.extend(1.0);
+        let e = ep + r * DVec3::new(dx * a, dy * a, 0.0) / lens.pupil_magnification;
+        let mut d = x.truncate() - x.w * e;
+        if d.dot(r.z_axis) > 0.0 {
+            d = -d;
+        }
+        let (o_w, d_w) = (world.transform_point3(e), world.transform_vector3(d).normalize());
+        assert!((ray.origin - o_w).length() < 1e-9 * o_w.length().max(1.0), "origin");
+        assert!((ray.direction - d_w).length() < 1e-9, "direction {:?} vs {d_w:?}", ray.direction);
+        checked += 1;
+    }
+    assert!(checked > 450, "{checked}");
+    // The aberrations are not negligible here (the comparison can fail): |ε| up to tens of µm.
+    assert!(max_shift > 0.01, "max |ε| {max_shift}");
+}
