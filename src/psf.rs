@@ -191,6 +191,19 @@ pub struct Psf {
     row_cdf: Vec<f64>,
     /// Per-row cumulative masses normalised to 1 (GRID × (GRID + 1)).
     col_cdf: Vec<f64>,
+    /// Guide tables (Chen & Asau 1974): entry g is the interval holding CDF value g / G, so the
+    /// search for u ∈ [g/G, (g+1)/G) is confined to entries g .. g+1 (the same interval as a
+    /// full binary search, found in a step or two: sampling was a quarter of a render's time).
+    row_guide: Vec<u32>,
+    col_guide: Vec<u16>,
+}
+
+/// Guide entries for the row CDF and for each row's column CDF.
+const ROW_GUIDE: usize = GRID;
+const COL_GUIDE: usize = 64;
+
+fn guide_table(cdf: &[f64], g: usize) -> Vec<usize> {
+    (0..=g).map(|k| invert(cdf, k as f64 / g as f64).0).collect()
 }
 
 /// Cells per λû/D.
@@ -255,15 +268,21 @@ impl Psf {
         }
         let t = row_cdf[n];
         row_cdf.iter_mut().for_each(|v| *v /= t);
-        Psf { intensity, row_cdf, col_cdf }
+        let row_guide = guide_table(&row_cdf, ROW_GUIDE).into_iter().map(|i| i as u32).collect();
+        let mut col_guide = Vec::with_capacity(n * (COL_GUIDE + 1));
+        for r in 0..n {
+            col_guide.extend(guide_table(&col_cdf[r * (n + 1)..(r + 1) * (n + 1)], COL_GUIDE).into_iter().map(|i| i as u16));
+        }
+        Psf { intensity, row_cdf, col_cdf, row_guide, col_guide }
     }
 
     /// Offset (units of λû/D) for a sample in [0, 1)²: row from `a`, column within it from `b`,
     /// uniform inside the cell.
     pub fn sample(&self, a: f64, b: f64) -> (f64, f64) {
         let n = GRID;
-        let (r, fr) = invert(&self.row_cdf, a);
-        let (c, fc) = invert(&self.col_cdf[r * (n + 1)..(r + 1) * (n + 1)], b);
+        let (r, fr) = invert_guided(&self.row_cdf, a, ROW_GUIDE, |g| self.row_guide[g] as usize);
+        let cg = &self.col_guide[r * (COL_GUIDE + 1)..(r + 1) * (COL_GUIDE + 1)];
+        let (c, fc) = invert_guided(&self.col_cdf[r * (n + 1)..(r + 1) * (n + 1)], b, COL_GUIDE, |g| cg[g] as usize);
         let off = |i: usize, f: f64| (i as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
         (off(c, fc), off(r, fr))
     }
@@ -274,6 +293,22 @@ impl Psf {
 fn invert(cdf: &[f64], u: f64) -> (usize, f64) {
     let n = cdf.len() - 1;
     let i = cdf.partition_point(|&c| c <= u).clamp(1, n) - 1;
+    let (c0, c1) = (cdf[i], cdf[i + 1]);
+    let f = if c1 > c0 { ((u - c0) / (c1 - c0)).clamp(0.0, 1.0 - f64::EPSILON) } else { 0.5 };
+    (i, f)
+}
+
+/// [`invert`] with a guide table of `g` + 1 entries (`guide(k)` = invert(cdf, k / g).0): the
+/// answer for u lies between guide(⌊u g⌋) and guide(⌊u g⌋ + 1), so only that range is searched.
+/// Gives exactly [`invert`]'s result (the largest i ≤ n − 1 with cdf[i] ≤ u).
+#[inline]
+fn invert_guided(cdf: &[f64], u: f64, g: usize, guide: impl Fn(usize) -> usize) -> (usize, f64) {
+    let n = cdf.len() - 1;
+    let k = ((u * g as f64) as usize).min(g - 1);
+    let lo = guide(k);
+    let hi = (guide(k + 1) + 1).min(n);
+    // cdf[lo] ≤ k/g ≤ u; count the entries lo+1 ..= hi that are ≤ u.
+    let i = (lo + cdf[lo + 1..=hi].partition_point(|&c| c <= u)).min(n - 1);
     let (c0, c1) = (cdf[i], cdf[i + 1]);
     let f = if c1 > c0 { ((u - c0) / (c1 - c0)).clamp(0.0, 1.0 - f64::EPSILON) } else { 0.5 };
     (i, f)
@@ -359,6 +394,28 @@ pub fn select_channel(rgb: [f32; 3], c: u8) -> [f32; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The guided inversion returns exactly the plain binary search's answer, on a peaked PSF
+    /// with empty cells (a 6-blade aperture with Z11) and at CDF values hitting entries exactly.
+    #[test]
+    fn guided_inversion_matches_binary_search() {
+        let ap = Aperture::new(&ApertureDesc { blades: 6, rotation_deg: 5.0, curvature: 0.0 }).unwrap();
+        let z = ZernikeTerm::new(11, 0.3);
+        let p = Psf::new(&ap, &|x, y| z.eval(x, y).0);
+        let n = GRID;
+        let mut us: Vec<f64> = (0..20_000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).collect();
+        us.extend(p.row_cdf.iter().take(n).copied());
+        us.extend([0.0, 1.0 - f64::EPSILON, 0.5]);
+        for &u in &us {
+            assert_eq!(invert_guided(&p.row_cdf, u, ROW_GUIDE, |g| p.row_guide[g] as usize), invert(&p.row_cdf, u), "row u = {u}");
+            let r = invert(&p.row_cdf, u).0;
+            let cdf = &p.col_cdf[r * (n + 1)..(r + 1) * (n + 1)];
+            let cg = &p.col_guide[r * (COL_GUIDE + 1)..(r + 1) * (COL_GUIDE + 1)];
+            for v in [u, 1.0 - u, (u * 7.0) % 1.0] {
+                assert_eq!(invert_guided(cdf, v, COL_GUIDE, |g| cg[g] as usize), invert(cdf, v), "row {r}, v = {v}");
+            }
+        }
+    }
 
     /// The FFT against a direct DFT on a random-ish vector.
     #[test]
