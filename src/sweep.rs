@@ -807,6 +807,7 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
         }
         let mut pin = plan.reference.clone();
         pin.lens.entrance_pupil_diameter_mm = 0.0;
+        pin.optics = Default::default(); // the all-in-focus reference is geometric (no PSF)
         let acc = accel.as_ref().unwrap_or_else(|| unreachable!());
         render_image(&plan, &loaded.scene, acc, &pin, &pin_exr, json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": unit }), !opts.quiet)?;
         report.pinhole_rendered = true;

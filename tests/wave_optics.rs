@@ -493,6 +493,14 @@ aperture = { blades = 6, curvature = 1.5 }
             other => panic!("{extra}: expected InvalidParameter naming {key}, got {other:?}"),
         }
     }
+    // A pinhole has no pupil to shape or diffract through.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("scene.toml");
+    std::fs::write(&p, base.replace("f_number = 4.0", "entrance_pupil_diameter_mm = 0.0") + "[camera.optics]\ndiffraction = true\n").unwrap();
+    match load_scene_file(&p) {
+        Err(tiltlens::Error::InvalidParameter { key, .. }) => assert_eq!(key, "camera.optics"),
+        other => panic!("pinhole with optics: {:?}", other.map(|_| ())),
+    }
     match load("[camera.optics]
 zernike_standard = [{ noll = 4 }]
 ") {

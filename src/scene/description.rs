@@ -800,6 +800,9 @@ fn resolve_camera(ctx: &Ctx, dir: &Path, c: &CameraToml) -> Result<CameraDesc> {
         world_from_reference: to_rows4(&world_from_reference),
         optics: parse_optics(ctx, c.optics.as_ref())?,
     };
+    if desc.lens.is_pinhole() && !desc.optics.is_off() {
+        return Err(ctx.bad("camera.optics", "(given)", "aperture shape, aberrations and diffraction need a lens with a non-zero aperture (not a pinhole)"));
+    }
     if (desc.sensor_distance_mm - desc.lens.exit_pupil_mm).abs() == 0.0 {
         return Err(ctx.bad("camera.sensor.distance_mm", desc.sensor_distance_mm, "the sensor pivot must not lie on the exit pupil"));
     }
