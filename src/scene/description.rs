@@ -75,6 +75,13 @@
 //! up = [0, 1, 0]                 # camera), with up; OR to_world = [[4 x 4 rows]].
 //!                                # Default: world = the lens reference frame.
 //!
+//! [camera.optics]                # optional, all off by default (crate::psf; parse_optics)
+//! diffraction = false            # scalar Fraunhofer PSF of the exit pupil
+//! wavelength_nm = 550            # or [610, 550, 465]: one PSF per RGB channel
+//! zernike_standard = [{ noll = 11, waves = 0.126 }]
+//! seidel = { w040 = 0.0, w131 = 0.0, w222 = 0.0, w220 = 0.0, w311 = 0.0 }   # waves
+//! aperture = { blades = 0, rotation_deg = 0.0, curvature = 0.0 }  # 0 = circular, N ≥ 3 blades
+//!
 //! [render]                       # RenderSettings (all optional)
 //! spp = 64
 //! time_budget_s = 60.0
