@@ -292,6 +292,10 @@ impl PupilCamera {
     /// evaluated through per-camera affine maps (see `FastMaps`): the fields of the camera are
     /// read at construction, so build a new camera after changing them.
     #[inline]
+    ///
+    /// With `[camera.optics]` the aperture shape and aberrations apply; diffraction needs the two
+    /// PSF dimensions of [`generate_ray_psf`](Self::generate_ray_psf) (without them the PSF
+    /// sample is fixed at its median, (0.5, 0.5): no diffraction blur).
     pub fn generate_ray(&self, col: f64, row: f64, pupil_u: f64, pupil_v: f64) -> Option<CameraRay> {
         if let Some(w) = &self.wave {
             // Without the PSF dimensions: the cell centre of the PSF's median (see generate_ray_psf).
