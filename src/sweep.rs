@@ -664,6 +664,7 @@ impl SweepPlan {
     pub fn pinhole_camera(&self) -> CameraDesc {
         let mut pin = self.reference.clone();
         pin.lens.entrance_pupil_diameter_mm = 0.0;
+        pin.optics = Default::default(); // the all-in-focus reference is geometric (no PSF)
         pin
     }
 }
