@@ -5,7 +5,9 @@
 
 Every ```sh / ```bash block runs in bash (`set -euo pipefail`) from the repository root, in file
 order, with `target/release` on PATH — what the README's install step does — and every ```python
-block with PY (the test command passes the Mitsuba venv's python, which has numpy). Blocks share
+block with PY (the test command passes the Mitsuba venv's python, which has numpy), or, when the
+block imports the `tiltlens` package, with PACKAGE_PY (the venv `python/run_tests.sh` installed
+the package into). Blocks share
 the output folder `out/`, so a later block can read what an earlier one wrote (the dataset snippet
 reads the main job's `out/cards`).
 
@@ -38,6 +40,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--readme", default=os.path.join(ROOT, "README.md"))
     ap.add_argument("--python", default=sys.executable)
+    ap.add_argument("--package-python", default=None, help="python with the tiltlens package installed")
     ap.add_argument("--list", action="store_true", help="only list the blocks and what would run")
     a = ap.parse_args()
     text = open(a.readme, encoding="utf-8").read()
@@ -54,7 +57,14 @@ def main():
             skipped += 1
             continue
         if lang == "python":
-            cmd = [a.python, "-c", body]
+            py = a.python
+            if re.search(r"^\s*import .*\btiltlens\b|^\s*from tiltlens\b", body, re.M):
+                if not a.package_python:
+                    print(f"readme: FAILED {where}: the block imports tiltlens; give --package-python")
+                    failed += 1
+                    continue
+                py = a.package_python
+            cmd = [py, "-c", body]
         else:
             kept = [ln for ln in body.splitlines() if "tests/run_all.sh" not in ln]
             if len(kept) != len(body.splitlines()):

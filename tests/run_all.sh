@@ -16,11 +16,11 @@ echo "== Mitsuba 3 reference: environment =="
 PY="$(bash reference/setup_venv.sh | tail -n 1)"
 export TILTLENS_BIN="$PWD/target/release/tiltlens"
 
-echo "== README examples, run as written =="
-python3 tests/readme_examples.py --python "$PY"
-
 echo "== Python package (python/: maturin + PyO3, pytest) =="
 bash python/run_tests.sh
+
+echo "== README examples, run as written =="
+python3 tests/readme_examples.py --python "$PY" --package-python "$PWD/target/python-venv/bin/python"
 
 echo "== Mitsuba 3 cross-check =="
 # Self-tests, then every line of reference/crosscheck_scenes.txt (a missing list fails); the

@@ -611,6 +611,30 @@ fn cli_main(py: Python<'_>, argv: Vec<String>) -> i32 {
     py.detach(|| cli::entry(argv))
 }
 
+/// `tiltlens sweep SCENE --out DIR [--frames A..B] …` as a function: renders (a range of) the
+/// scene's sweep into a dataset directory with the library's `run_sweep` — the same resume and
+/// fingerprint rules, so shards rendered by many workers (Dask, Ray, a cluster) merge into one
+/// consistent manifest and shards with different settings are refused. Returns the run's report
+/// as JSON text. The GIL is released while it renders.
+#[pyfunction]
+#[pyo3(signature = (scene, out_dir, frames=None, spp=None, seed=None, scale=None, threads=None, rerender_changed=false))]
+#[allow(clippy::too_many_arguments)]
+fn sweep_to_dir(
+    py: Python<'_>,
+    scene: PathBuf,
+    out_dir: PathBuf,
+    frames: Option<(usize, usize)>,
+    spp: Option<u32>,
+    seed: Option<u64>,
+    scale: Option<f64>,
+    threads: Option<usize>,
+    rerender_changed: bool,
+) -> PyResult<String> {
+    let opts = tiltlens::sweep::SweepOptions { frames, scale, spp, threads, seed, quiet: true, rerender_changed, fuse_after: false };
+    let report = py.detach(|| tiltlens::sweep::run_sweep(&scene, &out_dir, &opts)).map_err(err)?;
+    serde_json::to_string(&report).map_err(|e| json_err("sweep report", e))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SceneError", m.py().get_type::<SceneError>())?;
@@ -622,5 +646,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(optics_command, m)?)?;
     m.add_function(wrap_pyfunction!(lens_analysis, m)?)?;
     m.add_function(wrap_pyfunction!(cli_main, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_to_dir, m)?)?;
     Ok(())
 }

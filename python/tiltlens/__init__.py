@@ -31,6 +31,7 @@ __all__ = [
     "Dataset",
     "SceneError",
     "fuse",
+    "sweep_to_dir",
     "read_exr",
     "optics",
     "__version__",
@@ -318,6 +319,31 @@ class Scene:
             layers={"depth": _f32(r["frame_depth"], (n, h, w)), "variance": _f32(r["frame_variance"], (n, h, w, 3))},
             manifest=manifest,
         )
+
+
+def sweep_to_dir(
+    scene: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    frames: tuple[int, int] | None = None,
+    spp: int | None = None,
+    seed: int | None = None,
+    scale: float | None = None,
+    threads: int | None = None,
+    rerender_changed: bool = False,
+) -> dict[str, Any]:
+    """Render (frames ``a <= k < b`` of) a scene file's ``[sweep]`` into a dataset directory, as
+    ``tiltlens sweep SCENE --out OUT_DIR [--frames a..b]`` does, and return its report (a dict).
+
+    This is the unit of work for many machines or workers: one call per frame range, in any
+    order, on any worker that sees ``out_dir``; a last call without ``frames`` (it renders
+    nothing that is already there) writes the complete manifest and contact sheet. The library's
+    fingerprints make the merge safe: a shard rendered with other settings raises
+    :class:`SceneError` instead of being mixed in. The GIL is released while rendering, so a
+    thread pool (e.g. Dask's threaded scheduler) runs shards in parallel.
+    """
+    return json.loads(
+        _native.sweep_to_dir(str(scene), str(out_dir), frames, spp, seed, scale, threads, rerender_changed)
+    )
 
 
 def fuse(
