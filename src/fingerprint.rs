@@ -17,7 +17,7 @@
 //! and thread counts, and ≈ 1 GB/s, so a 1 M-triangle scene costs tens of milliseconds. It is
 //! not cryptographic: it protects against mistakes, not against an adversary forging a dataset.
 
-use crate::scene::{Filter, Light, Material, Scene, Texture, Triangle, Wrap};
+use crate::scene::{AlphaMode, Filter, Light, Material, Scene, Shading, TexTransform, Texture, TextureTransforms, Triangle, Wrap};
 use serde::{Deserialize, Serialize};
 
 /// 64-bit FNV-1a.
@@ -90,9 +90,51 @@ pub fn scene_fingerprint(scene: &Scene) -> String {
         h.u32(v[0]).u32(v[1]).u32(v[2]).u32(*material);
     }
     h.u64(materials.len() as u64);
-    for Material { name, base_color, base_color_texture, emission, emission_texture, two_sided } in materials {
-        h.str(name).f32s(base_color).u32(base_color_texture.map_or(u32::MAX, |t| t)).f32s(emission);
-        h.u32(emission_texture.map_or(u32::MAX, |t| t)).u32(*two_sided as u32);
+    for Material {
+        name,
+        base_color,
+        base_color_texture,
+        emission,
+        emission_texture,
+        two_sided,
+        shading,
+        metallic,
+        roughness,
+        metallic_roughness_texture,
+        normal_texture,
+        normal_scale,
+        alpha_mode,
+        alpha,
+        alpha_cutoff,
+        alpha_texture,
+        transforms,
+    } in materials
+    {
+        let tex = |t: &Option<u32>| t.map_or(u32::MAX, |t| t);
+        h.str(name).f32s(base_color).u32(tex(base_color_texture)).f32s(emission);
+        h.u32(tex(emission_texture)).u32(*two_sided as u32);
+        h.u32(match shading {
+            Shading::Diffuse => 0,
+            Shading::GltfPbr => 1,
+        });
+        h.f32(*metallic).f32(*roughness).u32(tex(metallic_roughness_texture)).u32(tex(normal_texture)).f32(*normal_scale);
+        h.u32(match alpha_mode {
+            AlphaMode::Opaque => 0,
+            AlphaMode::Mask => 1,
+            AlphaMode::Blend => 2,
+        });
+        h.f32(*alpha).f32(*alpha_cutoff).u32(tex(alpha_texture));
+        let TextureTransforms { base_color, emission, metallic_roughness, normal } = transforms;
+        for t in [base_color, emission, metallic_roughness, normal] {
+            match t {
+                None => {
+                    h.u32(0);
+                }
+                Some(TexTransform { offset, rotation_rad, scale }) => {
+                    h.u32(1).f32s(offset).f32(*rotation_rad).f32s(scale);
+                }
+            }
+        }
     }
     h.u64(textures.len() as u64);
     for Texture { name, width, height, texels, wrap_s, wrap_t, filter } in textures {

@@ -1,8 +1,15 @@
 //! Unidirectional path tracing with next-event estimation and multiple importance sampling
 //! (Veach & Guibas 1995, power heuristic β = 2; structure of pbrt-v4's `PathIntegrator`, §13.4).
 //!
-//! - BSDF: Lambertian, reflectance = base colour × base-colour texture; f = ρ/π. Directions are
-//!   sampled cosine-weighted about the shading normal (p = cos θ/π, so f·cos/p = ρ).
+//! - BSDF, per material (`Material::shading`; only what a scene needs runs):
+//!   `Diffuse`: Lambertian, reflectance = base colour × base-colour texture; f = ρ/π. Directions
+//!   are sampled cosine-weighted about the shading normal (p = cos θ/π, so f·cos/p = ρ).
+//!   `GltfPbr`: the glTF 2.0 metallic-roughness BRDF of [`crate::material`] (metallic/roughness
+//!   texture, normal map with per-triangle uv tangents), sampled by its lobe mixture; MIS with
+//!   light sampling uses `material::pdf` exactly as the diffuse lobe uses cos θ/π.
+//! - Alpha (glTF MASK / BLEND): a camera, BSDF or shadow ray that meets a surface where the
+//!   material is absent continues through it (same depth, same MIS state); BLEND decides by a
+//!   hash of ray and hit (deterministic). Only scenes with such materials pay for the test.
 //! - Lights: [`crate::lights::LightSampler`]. Area lights (emissive triangles) and the constant
 //!   environment are combined by MIS of light sampling and BSDF sampling; point, spot and
 //!   directional lights are delta lights, reached by light sampling only.
@@ -23,8 +30,9 @@ use crate::accel::{offset_ray_origin, surface_point, Accel, Hit, Ray};
 use crate::film::PathSample;
 use crate::lights::{emitted, triangle_material, triangle_uv, LightSampler};
 use crate::sampler::PixelSampler;
-use crate::scene::{texture, Scene};
-use glam::Vec3;
+use crate::material::{self, PbrParams};
+use crate::scene::{texture, transformed_uv, AlphaMode, Material, Scene, Shading};
+use glam::{Vec2, Vec3};
 use std::f32::consts::{FRAC_1_PI, PI};
 
 /// Path-tracing settings.
@@ -52,6 +60,43 @@ pub struct Integrator<'a> {
     /// non-black environment). Without, the BSDF ray at the last vertex is skipped: it could
     /// only add zero.
     any_emission: bool,
+    /// Whether any material is alpha-masked or blended: only then do camera and shadow rays
+    /// test for pass-through (otherwise the any-hit shadow query is exact).
+    any_alpha: bool,
+}
+
+/// How the surface at a hit reflects (chosen per material: only what a scene needs runs).
+enum Bsdf {
+    /// Lambertian with this albedo (the original code path, unchanged).
+    Diffuse([f32; 3]),
+    /// glTF metallic-roughness BRDF in the local frame (t, b, n) of the shading normal.
+    Pbr { params: PbrParams, t: Vec3, b: Vec3, n: Vec3, wo: Vec3 },
+}
+
+impl Bsdf {
+    fn to_local(t: Vec3, b: Vec3, n: Vec3, w: Vec3) -> Vec3 {
+        Vec3::new(w.dot(t), w.dot(b), w.dot(n))
+    }
+}
+
+/// Most alpha pass-throughs followed along one ray (guards against pathological stacks).
+const MAX_ALPHA_PASSES: u32 = 64;
+
+/// A deterministic uniform number in [0, 1) from a ray and its hit (the BLEND decision): the
+/// same ray meeting the same surface point always decides the same way, so images do not depend
+/// on thread count, and camera and shadow rays share the rule.
+fn alpha_hash(ray: &Ray, hit: &Hit) -> f32 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in [hit.triangle, hit.u.to_bits(), hit.v.to_bits(), ray.dir.x.to_bits(), ray.dir.y.to_bits(), ray.dir.z.to_bits(), ray.origin.x.to_bits(), ray.origin.y.to_bits(), ray.origin.z.to_bits()] {
+        h = (h ^ x as u64).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    // splitmix64 finaliser for well-mixed low bits.
+    h ^= h >> 30;
+    h = h.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h ^= h >> 27;
+    h = h.wrapping_mul(0x94d0_49bb_1331_11eb);
+    h ^= h >> 31;
+    (h >> 40) as f32 / (1u64 << 24) as f32
 }
 
 /// Geometry and shading frame at a hit.
@@ -140,7 +185,8 @@ impl<'a> Integrator<'a> {
     /// Builds the light distribution once.
     pub fn new(scene: &'a Scene, accel: &'a Accel, settings: IntegratorSettings) -> Integrator<'a> {
         let any_emission = scene.environment != [0.0; 3] || scene.materials.iter().any(|m| m.is_emissive());
-        Integrator { scene, accel, settings, lights: LightSampler::new(scene), any_emission }
+        let any_alpha = scene.materials.iter().any(|m| m.has_alpha());
+        Integrator { scene, accel, settings, lights: LightSampler::new(scene), any_emission, any_alpha }
     }
 
     pub fn settings(&self) -> IntegratorSettings {
@@ -175,6 +221,110 @@ impl<'a> Integrator<'a> {
         Some(SurfaceHit { p, p_error, n_geo, n_shade, n_front, front })
     }
 
+    /// Whether `ray` passes through the alpha-masked/blended surface it hits at `hit` (material
+    /// `mat`, texture coordinates `uv`).
+    fn alpha_passes(&self, mat: &Material, uv: Vec2, ray: &Ray, hit: &Hit) -> bool {
+        let mut a = mat.alpha;
+        if let Some(tex) = mat.alpha_texture.and_then(|i| self.scene.textures.get(i as usize)) {
+            a *= texture::sample(tex, transformed_uv(&mat.transforms.base_color, uv))[0];
+        }
+        match mat.alpha_mode {
+            AlphaMode::Opaque => false,
+            AlphaMode::Mask => a < mat.alpha_cutoff,
+            AlphaMode::Blend => alpha_hash(ray, hit) >= a,
+        }
+    }
+
+    /// Shadow-ray test honouring alpha (the any-hit query when no material has alpha).
+    fn occluded(&self, ray: &Ray) -> bool {
+        if !self.any_alpha {
+            return self.accel.occluded(ray);
+        }
+        let mut r = *ray;
+        for _ in 0..MAX_ALPHA_PASSES {
+            let Some(hit) = self.accel.intersect(&r) else { return false };
+            let mat = triangle_material(self.scene, hit.triangle);
+            if !mat.has_alpha() {
+                return true;
+            }
+            let uv = triangle_uv(self.scene, hit.triangle, hit.u, hit.v);
+            if !self.alpha_passes(&mat, uv, &r, &hit) {
+                return true;
+            }
+            let Some(si) = self.surface(&r, &hit) else { return true };
+            let o = offset_ray_origin(si.p, si.p_error, si.n_geo, r.dir);
+            r = Ray { origin: o, dir: r.dir, tmin: 0.0, tmax: r.tmax - hit.t };
+            if !(r.tmax > 0.0) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// The glTF BRDF at a hit: textures applied, normal map perturbing the shading normal.
+    fn pbr_bsdf(&self, mat: &Material, tri: u32, uv: Vec2, si: &SurfaceHit, wo_world: Vec3) -> Bsdf {
+        let scene = self.scene;
+        let mut base_color = mat.base_color;
+        if let Some(tex) = mat.base_color_texture.and_then(|i| scene.textures.get(i as usize)) {
+            let c = texture::sample(tex, transformed_uv(&mat.transforms.base_color, uv));
+            for k in 0..3 {
+                base_color[k] *= c[k];
+            }
+        }
+        let (mut metallic, mut roughness) = (mat.metallic, mat.roughness);
+        if let Some(tex) = mat.metallic_roughness_texture.and_then(|i| scene.textures.get(i as usize)) {
+            let c = texture::sample(tex, transformed_uv(&mat.transforms.metallic_roughness, uv));
+            roughness *= c[1];
+            metallic *= c[2];
+        }
+        let mut n = si.n_shade;
+        if let Some(tex) = mat.normal_texture.and_then(|i| scene.textures.get(i as usize)) {
+            if let Some((tg, bg)) = self.uv_tangents(tri) {
+                let c = texture::sample(tex, transformed_uv(&mat.transforms.normal, uv));
+                let s = mat.normal_scale;
+                let (x, y, z) = ((2.0 * c[0] - 1.0) * s, (2.0 * c[1] - 1.0) * s, 2.0 * c[2] - 1.0);
+                // Gram–Schmidt against the (ray-side) shading normal; the bitangent keeps the
+                // uv handedness (glTF: green = −∂p/∂v), mirrored with the normal on back faces.
+                let t = (tg - n * n.dot(tg)).normalize_or_zero();
+                let sign = if si.front { 1.0 } else { -1.0 };
+                let b0 = sign * bg;
+                let b = (b0 - n * n.dot(b0) - t * t.dot(b0)).normalize_or_zero();
+                if t != Vec3::ZERO && b != Vec3::ZERO {
+                    let np = (x * t + y * b + z * n).normalize_or_zero();
+                    if np.dot(si.n_geo) > 0.0 && np.is_finite() {
+                        n = np;
+                    }
+                }
+            }
+        }
+        let (t, b) = basis(n);
+        let params = PbrParams { base_color, metallic: metallic.clamp(0.0, 1.0), roughness: roughness.clamp(0.0, 1.0) };
+        Bsdf::Pbr { params, t, b, n, wo: Bsdf::to_local(t, b, n, wo_world) }
+    }
+
+    /// Per-triangle tangent ∂p/∂u and glTF bitangent −∂p/∂v from the uv derivatives (not
+    /// MikkTSpace; see README). None without uvs or for a degenerate uv mapping.
+    fn uv_tangents(&self, tri: u32) -> Option<(Vec3, Vec3)> {
+        let s = self.scene;
+        let t = s.triangles.get(tri as usize)?;
+        if s.uvs.len() != s.positions.len() {
+            return None;
+        }
+        let p = |i: usize| s.positions.get(t.v[i] as usize).copied();
+        let q = |i: usize| s.uvs.get(t.v[i] as usize).copied();
+        let (p0, p1, p2) = (p(0)?, p(1)?, p(2)?);
+        let (q0, q1, q2) = (q(0)?, q(1)?, q(2)?);
+        let (e1, e2) = (p1 - p0, p2 - p0);
+        let (d1, d2) = (q1 - q0, q2 - q0);
+        let det = d1.x * d2.y - d2.x * d1.y;
+        if !(det.abs() > 0.0) {
+            return None;
+        }
+        let dpdu = (e1 * d2.y - e2 * d1.y) / det;
+        let dpdv = (e2 * d1.x - e1 * d2.x) / det;
+        (dpdu.is_finite() && dpdv.is_finite()).then_some((dpdu, -dpdv))
+    }
+
     /// Radiance along `ray` (a camera ray), plus the first-hit auxiliary data.
     pub fn li(&self, ray: &Ray, sampler: &mut PixelSampler) -> PathSample {
         let scene = self.scene;
@@ -185,6 +335,9 @@ impl<'a> Integrator<'a> {
         // Solid-angle density of the BSDF sample that produced `ray` (None for the camera ray).
         let mut prev_bsdf_pdf: Option<f32> = None;
         let mut depth = 0u32;
+        let mut passes = 0u32;
+        // Distance travelled through alpha pass-throughs before the first opaque hit.
+        let mut pass_dist = 0.0f32;
         loop {
             let Some(hit) = self.accel.intersect(&ray) else {
                 let env = scene.environment;
@@ -195,8 +348,20 @@ impl<'a> Integrator<'a> {
                 break;
             };
             let Some(si) = self.surface(&ray, &hit) else { break };
+            if self.any_alpha && passes < MAX_ALPHA_PASSES {
+                let mat = triangle_material(scene, hit.triangle);
+                if mat.has_alpha() && self.alpha_passes(&mat, triangle_uv(scene, hit.triangle, hit.u, hit.v), &ray, &hit) {
+                    // Not there: continue the same ray (same depth, same MIS state).
+                    passes += 1;
+                    if depth == 0 {
+                        pass_dist += hit.t * ray.dir.length();
+                    }
+                    ray = Ray::new(offset_ray_origin(si.p, si.p_error, si.n_geo, ray.dir), ray.dir);
+                    continue;
+                }
+            }
             if depth == 0 {
-                out.depth_mm = hit.t * ray.dir.length();
+                out.depth_mm = hit.t * ray.dir.length() + pass_dist;
                 out.position = si.p;
                 out.normal = si.n_shade;
             }
@@ -217,13 +382,19 @@ impl<'a> Integrator<'a> {
             }
             depth += 1;
 
-            let mut albedo = mat.base_color;
-            if let Some(tex) = mat.base_color_texture.and_then(|i| scene.textures.get(i as usize)) {
-                let c = texture::sample(tex, uv);
-                for k in 0..3 {
-                    albedo[k] *= c[k];
+            let bsdf = match mat.shading {
+                Shading::Diffuse => {
+                    let mut albedo = mat.base_color;
+                    if let Some(tex) = mat.base_color_texture.and_then(|i| scene.textures.get(i as usize)) {
+                        let c = texture::sample(tex, transformed_uv(&mat.transforms.base_color, uv));
+                        for k in 0..3 {
+                            albedo[k] *= c[k];
+                        }
+                    }
+                    Bsdf::Diffuse(albedo)
                 }
-            }
+                Shading::GltfPbr => self.pbr_bsdf(&mat, hit.triangle, uv, &si, -ray.dir.normalize_or_zero()),
+            };
 
             // Fixed dimension order per bounce (light choice 1, light point 2, BSDF 2,
             // roulette 1); a dimension that this bounce does not use is skipped, not drawn,
@@ -243,12 +414,29 @@ impl<'a> Integrator<'a> {
 
             // Next-event estimation.
             if let Some(ls) = self.lights.sample(scene, si.p, si.p_error, si.n_geo, u_select, u_light) {
-                let cos_s = si.n_shade.dot(ls.wi);
-                if si.n_geo.dot(ls.wi) > 0.0 && cos_s > 0.0 && ls.pdf > 0.0 && !self.accel.occluded(&ls.shadow_ray) {
-                    let w = if ls.is_delta { 1.0 } else { power_heuristic(ls.pdf, cos_s * FRAC_1_PI) };
-                    let s = FRAC_1_PI * cos_s * w / ls.pdf;
-                    for k in 0..3 {
-                        l[k] += beta[k] * albedo[k] * ls.li[k] * s;
+                match &bsdf {
+                    Bsdf::Diffuse(albedo) => {
+                        let cos_s = si.n_shade.dot(ls.wi);
+                        if si.n_geo.dot(ls.wi) > 0.0 && cos_s > 0.0 && ls.pdf > 0.0 && !self.occluded(&ls.shadow_ray) {
+                            let w = if ls.is_delta { 1.0 } else { power_heuristic(ls.pdf, cos_s * FRAC_1_PI) };
+                            let s = FRAC_1_PI * cos_s * w / ls.pdf;
+                            for k in 0..3 {
+                                l[k] += beta[k] * albedo[k] * ls.li[k] * s;
+                            }
+                        }
+                    }
+                    Bsdf::Pbr { params, t, b, n, wo } => {
+                        let wi = Bsdf::to_local(*t, *b, *n, ls.wi);
+                        if si.n_geo.dot(ls.wi) > 0.0 && wi.z > 0.0 && ls.pdf > 0.0 {
+                            let f = material::eval(params, *wo, wi);
+                            if f != [0.0; 3] && !self.occluded(&ls.shadow_ray) {
+                                let w = if ls.is_delta { 1.0 } else { power_heuristic(ls.pdf, material::pdf(params, *wo, wi)) };
+                                let s = wi.z * w / ls.pdf;
+                                for k in 0..3 {
+                                    l[k] += beta[k] * f[k] * ls.li[k] * s;
+                                }
+                            }
+                        }
                     }
                 }
             }
@@ -266,18 +454,35 @@ impl<'a> Integrator<'a> {
                 sampler.skip(1);
                 0.0
             };
-            let wi = cosine_hemisphere(si.n_shade, u_bsdf);
-            let cos_s = si.n_shade.dot(wi);
-            if !(si.n_geo.dot(wi) > 0.0 && cos_s > 0.0) {
-                break;
-            }
-            for k in 0..3 {
-                beta[k] *= albedo[k];
-            }
+            let wi = match &bsdf {
+                Bsdf::Diffuse(albedo) => {
+                    let wi = cosine_hemisphere(si.n_shade, u_bsdf);
+                    let cos_s = si.n_shade.dot(wi);
+                    if !(si.n_geo.dot(wi) > 0.0 && cos_s > 0.0) {
+                        break;
+                    }
+                    for k in 0..3 {
+                        beta[k] *= albedo[k];
+                    }
+                    prev_bsdf_pdf = Some(cos_s * FRAC_1_PI);
+                    wi
+                }
+                Bsdf::Pbr { params, t, b, n, wo } => {
+                    let Some(bs) = material::sample(params, *wo, u_bsdf) else { break };
+                    let wi = (bs.wi.x * *t + bs.wi.y * *b + bs.wi.z * *n).normalize_or_zero();
+                    if !(si.n_geo.dot(wi) > 0.0) {
+                        break;
+                    }
+                    for k in 0..3 {
+                        beta[k] *= bs.weight[k];
+                    }
+                    prev_bsdf_pdf = Some(bs.pdf);
+                    wi
+                }
+            };
             if beta == [0.0; 3] {
                 break;
             }
-            prev_bsdf_pdf = Some(cos_s * FRAC_1_PI);
             ray = Ray::new(offset_ray_origin(si.p, si.p_error, si.n_geo, wi), wi);
 
             if depth >= self.settings.russian_roulette_depth {

@@ -52,6 +52,7 @@ pub mod fusion;
 pub mod output;
 pub mod render;
 pub mod lights;
+pub mod material;
 pub mod integrator;
 pub mod pipeline;
 pub mod dataset;

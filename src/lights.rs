@@ -102,7 +102,7 @@ pub fn emitted(scene: &Scene, mat: &Material, uv: Vec2, front: bool) -> [f32; 3]
         return [0.0; 3];
     }
     match mat.emission_texture.and_then(|i| scene.textures.get(i as usize)) {
-        Some(tex) => mul3(mat.emission, texture::sample(tex, uv)),
+        Some(tex) => mul3(mat.emission, texture::sample(tex, crate::scene::transformed_uv(&mat.transforms.emission, uv))),
         None => mat.emission,
     }
 }

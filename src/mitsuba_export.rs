@@ -66,7 +66,7 @@
 
 use crate::camera::{PupilCamera, Radiometry};
 use crate::error::{Error, Result};
-use crate::scene::{Light, Scene, Texture};
+use crate::scene::{Light, Scene, Shading, Texture, TextureTransforms};
 use glam::{DMat4, DVec3};
 use serde_json::{json, Value};
 use std::io::Write;
@@ -320,6 +320,15 @@ pub fn export_scene(scene: &Scene, camera: &PupilCamera, max_depth: u32, spp: u3
         let (bytes, nv, nt) = ply_for_material(scene, mi as u32)?;
         if nt == 0 {
             continue;
+        }
+        // Export only what Mitsuba represents exactly: its `principled` BSDF is not the glTF
+        // Appendix B BRDF, and alpha/texture transforms would need plugins of their own.
+        if m.shading != Shading::Diffuse || m.has_alpha() || m.transforms != TextureTransforms::default() {
+            return Err(Error::invalid(
+                format!("materials[{mi}] (`{}`)", m.name),
+                format!("{:?}{}", m.shading, if m.has_alpha() { " with alpha" } else { "" }),
+                "the Mitsuba export represents diffuse opaque materials only (no exact Mitsuba equivalent of the glTF metallic-roughness BRDF, alpha or KHR_texture_transform); load glTF geometry with `materials = \"diffuse\"` to cross-check it",
+            ));
         }
         let file = format!("meshes/mesh_{mi:03}.ply");
         write_atomic(&dir.join(&file), &bytes)?;

@@ -15,6 +15,7 @@
 //!                                # file are multiplied by scale² (see scene::LoadTransform).
 //! translate_mm = [0, 0, -1000]   # placement after the unit scale: p' = T · R · (scale · p)
 //! rotate_deg = [0, 0, 0]         # XYZ Euler angles: R = Rz(z) · Ry(y) · Rx(x) (x applied first)
+//! materials = "gltf"             # glTF only: "gltf" (metallic-roughness BRDF, default) | "diffuse"
 //!
 //! [[quad]]                       # an inline rectangle (two triangles)
 //! center_mm = [0, 0, -1000]
@@ -99,7 +100,7 @@
 //! A scene file without `[camera]` uses the first perspective camera of its glTF geometry as a
 //! pinhole (see [`load_model_as_scene`]).
 
-use super::gltf::{load_gltf, GltfCamera, GLTF_MM_PER_UNIT};
+use super::gltf::{load_gltf, load_gltf_with, GltfCamera, GltfOptions, GLTF_MM_PER_UNIT};
 use super::obj::load_obj;
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
@@ -295,6 +296,15 @@ struct GeometryToml {
     scale: Option<f64>,
     translate_mm: Option<[f64; 3]>,
     rotate_deg: Option<[f64; 3]>,
+    materials: Option<GeometryMaterials>,
+}
+
+/// `[[geometry]] materials`: how glTF materials are modelled.
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum GeometryMaterials {
+    Gltf,
+    Diffuse,
 }
 
 #[derive(Deserialize)]
@@ -576,8 +586,12 @@ fn load_geometry(ctx: &Ctx, dir: &Path, i: usize, g: &GeometryToml, scene: &mut 
     let placement_mm = DMat4::from_translation(t) * DMat4::from_mat3(euler_xyz_deg(r));
     let transform = LoadTransform { mm_per_unit, placement_mm };
     if is_gltf {
-        Ok(load_gltf(&file, &transform, scene)?.camera)
+        let options = GltfOptions { diffuse_materials: g.materials == Some(GeometryMaterials::Diffuse) };
+        Ok(load_gltf_with(&file, &transform, options, scene)?.camera)
     } else {
+        if g.materials.is_some() {
+            return Err(ctx.bad(&key("materials"), "set", "applies to glTF files only (OBJ materials are diffuse)"));
+        }
         load_obj(&file, &transform, scene)?;
         Ok(None)
     }
@@ -635,6 +649,7 @@ fn add_quad(ctx: &Ctx, dir: &Path, i: usize, q: &QuadToml, scene: &mut Scene) ->
         emission,
         emission_texture: None,
         two_sided: q.two_sided.unwrap_or(true),
+        ..Material::default()
     });
     let (hx, hy) = (x * (0.5 * w), y * (0.5 * h));
     // Top-left, top-right, bottom-right, bottom-left with uv (0,0), (1,0), (1,1), (0,1).

@@ -32,15 +32,68 @@
 //!
 //! Units: glTF lengths are metres; [`LoadTransform::mm_per_unit`] (default 1000) converts them.
 
-use super::texture::{decode_texture, ColorSpace, TextureOptions};
-use super::{Filter, Light, LoadTransform, Material, Scene, Triangle, Wrap};
+use super::texture::{decode_alpha_texture, decode_texture, ColorSpace, TextureOptions};
+use super::{AlphaMode, Filter, Light, LoadTransform, Material, Scene, Shading, TexTransform, TextureTransforms, Triangle, Wrap};
 use crate::error::{Error, Result};
 use glam::{DMat3, DMat4, DVec3, Vec2, Vec3};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// Extensions we implement; any other *required* extension is an error.
-pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength"];
+pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &["KHR_lights_punctual", "KHR_materials_emissive_strength", "KHR_texture_transform"];
+
+/// Name of the texture-transform extension on a textureInfo.
+const TT: &str = "KHR_texture_transform";
+
+/// How a glTF texture's texels are decoded: colour (sRGB) or data (linear).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum TexKind {
+    Srgb,
+    Linear,
+}
+
+/// Options of the glTF loader.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GltfOptions {
+    /// Load every material as diffuse base colour (the renderer's original model; what the
+    /// Mitsuba cross-check represents exactly) instead of the glTF metallic-roughness BRDF.
+    pub diffuse_materials: bool,
+}
+
+/// A textureInfo's `KHR_texture_transform` (None when absent or the identity). A `texCoord`
+/// other than 0 (on the textureInfo or as the extension's override) is an error: only
+/// TEXCOORD_0 is loaded.
+fn texture_transform(ext: Option<&serde_json::Value>, tex_coord: u32, key: &str, path: &Path) -> Result<Option<TexTransform>> {
+    let mut tc = tex_coord;
+    let mut t = TexTransform { offset: [0.0, 0.0], rotation_rad: 0.0, scale: [1.0, 1.0] };
+    if let Some(v) = ext {
+        let bad = |what: &str| Error::invalid(format!("{key}.extensions.KHR_texture_transform.{what} in {}", path.display()), v.get(what).map(|x| x.to_string()).unwrap_or_default(), "must be finite numbers (offset, scale: 2; rotation: 1; texCoord: integer ≥ 0)");
+        let pair = |what: &str, dflt: [f32; 2]| -> Result<[f32; 2]> {
+            match v.get(what) {
+                None => Ok(dflt),
+                Some(a) => {
+                    let a = a.as_array().filter(|a| a.len() == 2).ok_or_else(|| bad(what))?;
+                    let x = a[0].as_f64().ok_or_else(|| bad(what))? as f32;
+                    let y = a[1].as_f64().ok_or_else(|| bad(what))? as f32;
+                    if x.is_finite() && y.is_finite() { Ok([x, y]) } else { Err(bad(what)) }
+                }
+            }
+        };
+        t.offset = pair("offset", [0.0, 0.0])?;
+        t.scale = pair("scale", [1.0, 1.0])?;
+        if let Some(r) = v.get("rotation") {
+            t.rotation_rad = r.as_f64().filter(|r| r.is_finite()).ok_or_else(|| bad("rotation"))? as f32;
+        }
+        if let Some(c) = v.get("texCoord") {
+            tc = c.as_u64().ok_or_else(|| bad("texCoord"))? as u32;
+        }
+    }
+    if tc != 0 {
+        return Err(Error::unsupported(path, format!("{key}: texCoord {tc} (only TEXCOORD_0 is loaded)")));
+    }
+    let identity = t.offset == [0.0, 0.0] && t.rotation_rad == 0.0 && t.scale == [1.0, 1.0];
+    Ok((!identity).then_some(t))
+}
 
 /// Millimetres per glTF unit (glTF lengths are metres).
 pub const GLTF_MM_PER_UNIT: f64 = 1000.0;
@@ -69,6 +122,11 @@ pub struct GltfInfo {
 
 /// Load a glTF/GLB file into `scene` (appending geometry, materials, textures and lights).
 pub fn load_gltf(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<GltfInfo> {
+    load_gltf_with(path, transform, GltfOptions::default(), scene)
+}
+
+/// [`load_gltf`] with loader options.
+pub fn load_gltf_with(path: &Path, transform: &LoadTransform, options: GltfOptions, scene: &mut Scene) -> Result<GltfInfo> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let raw = ::gltf::Gltf::from_slice_without_validation(&bytes)
         .map_err(|e| Error::parse(path, format!("not a valid glTF file: {e}")))?;
@@ -91,7 +149,9 @@ pub fn load_gltf(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> R
         document: &document,
         buffers,
         transform: *transform,
+        options,
         textures: HashMap::new(),
+        alpha_textures: HashMap::new(),
         materials: HashMap::new(),
         default_material: None,
         info: GltfInfo::default(),
@@ -106,8 +166,11 @@ struct Loader<'a> {
     document: &'a ::gltf::Document,
     buffers: Vec<Vec<u8>>,
     transform: LoadTransform,
+    options: GltfOptions,
     /// (glTF texture index, colour space) → scene texture index.
-    textures: HashMap<usize, u32>,
+    textures: HashMap<(usize, TexKind), u32>,
+    /// glTF texture index → scene texture holding its image's alpha (None: no alpha channel).
+    alpha_textures: HashMap<usize, Option<u32>>,
     /// glTF material index → scene material index.
     materials: HashMap<usize, u32>,
     default_material: Option<u32>,
@@ -248,7 +311,14 @@ impl<'a> Loader<'a> {
             if let Some(d) = self.default_material {
                 return Ok(d);
             }
-            let d = scene.add_material(Material { name: "gltf default".into(), two_sided: false, ..Material::default() });
+            // glTF default material: metallic 1, roughness 1, base colour 1 (spec §3.9.2); as
+            // diffuse grey 0.8 when materials are loaded as diffuse.
+            let d = if self.options.diffuse_materials {
+                Material { name: "gltf default".into(), two_sided: false, ..Material::default() }
+            } else {
+                Material { name: "gltf default".into(), two_sided: false, base_color: [1.0; 3], shading: Shading::GltfPbr, metallic: 1.0, roughness: 1.0, ..Material::default() }
+            };
+            let d = scene.add_material(d);
             self.default_material = Some(d);
             return Ok(d);
         };
@@ -268,30 +338,93 @@ impl<'a> Loader<'a> {
                 return Err(Error::invalid(key(k), format!("{v:?}"), "must be finite and ≥ 0"));
             }
         }
-        let base_color_texture = match pbr.base_color_texture() {
-            Some(info) => Some(self.texture(info.texture(), &name, scene)?),
-            None => None,
+        let unit = |k: &str, v: f32| -> Result<f32> {
+            if v.is_finite() && (0.0..=1.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(Error::invalid(key(k), v, "must lie in [0, 1]"))
+            }
         };
-        let emission_texture = match mat.emissive_texture() {
-            Some(info) => Some(self.texture(info.texture(), &name, scene)?),
-            None => None,
-        };
-        let m = scene.add_material(Material {
-            name,
-            base_color,
-            base_color_texture,
-            emission,
-            emission_texture,
-            two_sided: mat.double_sided(),
-        });
+        let alpha = unit("pbrMetallicRoughness.baseColorFactor[3]", bc[3])?;
+        let mut m = Material { name: name.clone(), base_color, emission, two_sided: mat.double_sided(), ..Material::default() };
+        let mut transforms = TextureTransforms::default();
+        if let Some(info) = pbr.base_color_texture() {
+            let k = key("pbrMetallicRoughness.baseColorTexture");
+            transforms.base_color = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+            m.base_color_texture = Some(self.texture(info.texture(), TexKind::Srgb, &name, scene)?);
+            if mat.alpha_mode() != ::gltf::material::AlphaMode::Opaque && !self.options.diffuse_materials {
+                m.alpha_texture = self.texture_alpha(info.texture(), &name, scene)?;
+            }
+        }
+        if let Some(info) = mat.emissive_texture() {
+            let k = key("emissiveTexture");
+            transforms.emission = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+            m.emission_texture = Some(self.texture(info.texture(), TexKind::Srgb, &name, scene)?);
+        }
+        if !self.options.diffuse_materials {
+            m.shading = Shading::GltfPbr;
+            m.metallic = unit("pbrMetallicRoughness.metallicFactor", pbr.metallic_factor())?;
+            m.roughness = unit("pbrMetallicRoughness.roughnessFactor", pbr.roughness_factor())?;
+            if let Some(info) = pbr.metallic_roughness_texture() {
+                let k = key("pbrMetallicRoughness.metallicRoughnessTexture");
+                transforms.metallic_roughness = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+                m.metallic_roughness_texture = Some(self.texture(info.texture(), TexKind::Linear, &name, scene)?);
+            }
+            if let Some(nt) = mat.normal_texture() {
+                let k = key("normalTexture");
+                transforms.normal = texture_transform(nt.extension_value(TT), nt.tex_coord(), &k, self.path)?;
+                let sc = nt.scale();
+                if !sc.is_finite() {
+                    return Err(Error::invalid(key("normalTexture.scale"), sc, "must be finite"));
+                }
+                m.normal_scale = sc;
+                m.normal_texture = Some(self.texture(nt.texture(), TexKind::Linear, &name, scene)?);
+            }
+            m.alpha = alpha;
+            match mat.alpha_mode() {
+                ::gltf::material::AlphaMode::Opaque => {}
+                ::gltf::material::AlphaMode::Mask => {
+                    m.alpha_mode = AlphaMode::Mask;
+                    let c = mat.alpha_cutoff().unwrap_or(0.5);
+                    if !(c.is_finite() && c >= 0.0) {
+                        return Err(Error::invalid(key("alphaCutoff"), c, "must be finite and ≥ 0"));
+                    }
+                    m.alpha_cutoff = c;
+                }
+                ::gltf::material::AlphaMode::Blend => m.alpha_mode = AlphaMode::Blend,
+            }
+            // occlusionTexture is not used: ambient occlusion is what the path tracer computes.
+        }
+        m.transforms = transforms;
+        let m = scene.add_material(m);
         self.materials.insert(idx, m);
         Ok(m)
     }
 
-    fn texture(&mut self, tex: ::gltf::Texture, material: &str, scene: &mut Scene) -> Result<u32> {
-        if let Some(&t) = self.textures.get(&tex.index()) {
+    /// The alpha channel of a texture's image (None when the image has none).
+    fn texture_alpha(&mut self, tex: ::gltf::Texture, material: &str, scene: &mut Scene) -> Result<Option<u32>> {
+        if let Some(&t) = self.alpha_textures.get(&tex.index()) {
             return Ok(t);
         }
+        let (bytes, source, name, opts) = self.image_bytes(&tex, TexKind::Linear, material)?;
+        let t = decode_alpha_texture(&bytes, &name, &source, opts)?.map(|t| scene.add_texture(t));
+        self.alpha_textures.insert(tex.index(), t);
+        Ok(t)
+    }
+
+    fn texture(&mut self, tex: ::gltf::Texture, kind: TexKind, material: &str, scene: &mut Scene) -> Result<u32> {
+        if let Some(&t) = self.textures.get(&(tex.index(), kind)) {
+            return Ok(t);
+        }
+        let (bytes, source, name, opts) = self.image_bytes(&tex, kind, material)?;
+        let t = decode_texture(&bytes, &name, &source, opts)?;
+        let i = scene.add_texture(t);
+        self.textures.insert((tex.index(), kind), i);
+        Ok(i)
+    }
+
+    /// The encoded bytes of a texture's image, where they came from, a name and the sampler state.
+    fn image_bytes(&self, tex: &::gltf::Texture, kind: TexKind, material: &str) -> Result<(Vec<u8>, PathBuf, String, TextureOptions)> {
         let sampler = tex.sampler();
         let wrap = |w: ::gltf::texture::WrappingMode| match w {
             ::gltf::texture::WrappingMode::ClampToEdge => Wrap::ClampToEdge,
@@ -302,7 +435,11 @@ impl<'a> Loader<'a> {
             Some(::gltf::texture::MagFilter::Nearest) => Filter::Nearest,
             _ => Filter::Bilinear,
         };
-        let opts = TextureOptions { color_space: ColorSpace::Srgb, wrap_s: wrap(sampler.wrap_s()), wrap_t: wrap(sampler.wrap_t()), filter };
+        let color_space = match kind {
+            TexKind::Srgb => ColorSpace::Srgb,
+            TexKind::Linear => ColorSpace::Linear,
+        };
+        let opts = TextureOptions { color_space, wrap_s: wrap(sampler.wrap_s()), wrap_t: wrap(sampler.wrap_t()), filter };
         let image = tex.source();
         let referenced_by = format!("material `{material}` in {}", self.path.display());
         let (bytes, source, name): (Vec<u8>, PathBuf, String) = match image.source() {
@@ -324,10 +461,7 @@ impl<'a> Loader<'a> {
                 }
             }
         };
-        let t = decode_texture(&bytes, &name, &source, opts)?;
-        let i = scene.add_texture(t);
-        self.textures.insert(tex.index(), i);
-        Ok(i)
+        Ok((bytes, source, name, opts))
     }
 
     fn load_light(&mut self, light: &::gltf::khr_lights_punctual::Light, node: &::gltf::Node, m: &DMat4, scene: &mut Scene) -> Result<()> {

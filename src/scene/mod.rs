@@ -46,12 +46,72 @@ pub struct Texture {
     pub filter: Filter,
 }
 
-/// A diffuse (Lambertian) material, optionally emissive. What glTF's metallic-roughness model
-/// has beyond this is rendered as diffuse base colour (see README).
+/// Which reflection model a material uses. Only what a scene needs is modelled: scene-file quads
+/// and OBJ materials are `Diffuse`; glTF materials are `GltfPbr` (the glTF 2.0 metallic-roughness
+/// BRDF of [`crate::material`]) unless loaded with `materials = "diffuse"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Shading {
+    /// Lambertian, f = base colour / π (the renderer's original and fastest path).
+    #[default]
+    Diffuse,
+    /// glTF 2.0 Appendix B BRDF: metallic, roughness and their texture, normal map.
+    GltfPbr,
+}
+
+/// glTF `alphaMode`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum AlphaMode {
+    #[default]
+    Opaque,
+    /// Opaque where alpha ≥ `alpha_cutoff`, absent (rays pass) elsewhere.
+    Mask,
+    /// Stochastic transparency: a ray passes with probability 1 − alpha, decided by a hash of the
+    /// ray and the hit (deterministic per sample, the same for camera and shadow rays).
+    Blend,
+}
+
+/// `KHR_texture_transform` of one texture reference: uv' = offset + R(rotation) · (scale ⊙ uv),
+/// R = [[cos, −sin], [sin, cos]] (the extension's GLSL matrix translation · rotation · scale).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TexTransform {
+    pub offset: [f32; 2],
+    pub rotation_rad: f32,
+    pub scale: [f32; 2],
+}
+
+impl TexTransform {
+    pub fn apply(&self, uv: Vec2) -> Vec2 {
+        let s = Vec2::new(uv.x * self.scale[0], uv.y * self.scale[1]);
+        let (sn, cs) = self.rotation_rad.sin_cos();
+        Vec2::new(self.offset[0] + cs * s.x - sn * s.y, self.offset[1] + sn * s.x + cs * s.y)
+    }
+}
+
+/// Apply an optional texture transform (identity when absent: no work for untransformed textures).
+#[inline]
+pub fn transformed_uv(t: &Option<TexTransform>, uv: Vec2) -> Vec2 {
+    match t {
+        Some(t) => t.apply(uv),
+        None => uv,
+    }
+}
+
+/// The texture transforms of a material, one per texture slot (None = identity).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct TextureTransforms {
+    pub base_color: Option<TexTransform>,
+    pub emission: Option<TexTransform>,
+    pub metallic_roughness: Option<TexTransform>,
+    pub normal: Option<TexTransform>,
+}
+
+/// A surface material: diffuse, or the glTF metallic-roughness model (`shading`); optionally
+/// emissive. The glTF-only fields are ignored by `Shading::Diffuse` (except alpha and the
+/// texture transforms, which apply to both).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     pub name: String,
-    /// Diffuse reflectance (linear RGB), multiplied by the texture when there is one.
+    /// Diffuse reflectance / glTF base colour (linear RGB), multiplied by the texture when there is one.
     pub base_color: [f32; 3],
     pub base_color_texture: Option<u32>,
     /// Emitted radiance (linear RGB), multiplied by the texture when there is one.
@@ -59,6 +119,24 @@ pub struct Material {
     pub emission_texture: Option<u32>,
     /// Both faces reflect/emit (glTF doubleSided); otherwise only the front (counter-clockwise) face.
     pub two_sided: bool,
+    pub shading: Shading,
+    /// glTF metallicFactor / roughnessFactor (multiplied by the texture's B / G channels).
+    pub metallic: f32,
+    pub roughness: f32,
+    /// `metallicRoughnessTexture` (linear; B = metallic, G = roughness).
+    pub metallic_roughness_texture: Option<u32>,
+    /// `normalTexture` (linear, tangent space: red = tangent ∂p/∂u, green = bitangent −∂p/∂v,
+    /// i.e. "up" in the image as glTF defines it, blue = normal) and its `scale`.
+    pub normal_texture: Option<u32>,
+    pub normal_scale: f32,
+    pub alpha_mode: AlphaMode,
+    /// baseColorFactor alpha (× the base-colour texture's alpha, `alpha_texture`).
+    pub alpha: f32,
+    pub alpha_cutoff: f32,
+    /// The alpha channel of the base-colour image (texels = [a, a, a]); looked up with the
+    /// base-colour transform. None = alpha 1.
+    pub alpha_texture: Option<u32>,
+    pub transforms: TextureTransforms,
 }
 
 impl Default for Material {
@@ -70,6 +148,17 @@ impl Default for Material {
             emission: [0.0; 3],
             emission_texture: None,
             two_sided: true,
+            shading: Shading::Diffuse,
+            metallic: 0.0,
+            roughness: 1.0,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            normal_scale: 1.0,
+            alpha_mode: AlphaMode::Opaque,
+            alpha: 1.0,
+            alpha_cutoff: 0.5,
+            alpha_texture: None,
+            transforms: TextureTransforms::default(),
         }
     }
 }
@@ -77,6 +166,14 @@ impl Default for Material {
 impl Material {
     pub fn is_emissive(&self) -> bool {
         self.emission.iter().any(|&e| e > 0.0)
+    }
+    /// Whether rays may pass through parts of the surface (alpha MASK or BLEND).
+    pub fn has_alpha(&self) -> bool {
+        self.alpha_mode != AlphaMode::Opaque
+    }
+    /// Every texture index the material refers to.
+    pub fn texture_indices(&self) -> impl Iterator<Item = u32> {
+        [self.base_color_texture, self.emission_texture, self.metallic_roughness_texture, self.normal_texture, self.alpha_texture].into_iter().flatten()
     }
 }
 
@@ -175,7 +272,7 @@ impl Scene {
             }
         }
         for (i, m) in self.materials.iter().enumerate() {
-            for tex in [m.base_color_texture, m.emission_texture].into_iter().flatten() {
+            for tex in m.texture_indices() {
                 if tex as usize >= self.textures.len() {
                     return Err(Error::invalid(format!("scene.materials[{i}].texture"), tex, "texture index out of range"));
                 }

@@ -155,7 +155,7 @@ fn add_material(m: &tobj::Material, obj: &Path, base: &Path, scene: &mut Scene, 
             return Err(Error::invalid(key(k), format!("{v:?}"), "must be finite and ≥ 0"));
         }
     }
-    Ok(scene.add_material(Material { name: m.name.clone(), base_color, base_color_texture, emission, emission_texture, two_sided: true }))
+    Ok(scene.add_material(Material { name: m.name.clone(), base_color, base_color_texture, emission, emission_texture, two_sided: true, ..Material::default() }))
 }
 
 #[cfg(test)]

@@ -73,6 +73,19 @@ pub fn decode_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOpti
     Ok(Texture { name: name.to_string(), width, height, texels, wrap_s: opts.wrap_s, wrap_t: opts.wrap_t, filter: opts.filter })
 }
 
+/// The alpha channel of an encoded image as a linear texture with texels [a, a, a] (glTF
+/// base-colour alpha is linear), or `None` when the image has no alpha channel.
+pub fn decode_alpha_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOptions) -> Result<Option<Texture>> {
+    let img = image::load_from_memory(bytes)
+        .map_err(|e| Error::parse(source, format!("cannot decode texture `{name}`: {e}")))?;
+    if !img.color().has_alpha() {
+        return Ok(None);
+    }
+    let (width, height) = (img.width(), img.height());
+    let texels = img.to_rgba32f().pixels().map(|p| [p.0[3]; 3]).collect();
+    Ok(Some(Texture { name: format!("{name} (alpha)"), width, height, texels, wrap_s: opts.wrap_s, wrap_t: opts.wrap_t, filter: opts.filter }))
+}
+
 /// Read and decode a texture file. `referenced_by` says who wants it (e.g.
 /// "material `Wood` in cards/king.gltf") so that a missing file can be traced to its reference.
 pub fn load_texture_file(path: &Path, referenced_by: &str, opts: TextureOptions) -> Result<Texture> {
