@@ -13,7 +13,8 @@ src/material.rs, in float64:
     f = mix(dielectric_brdf, metal_brdf, metallic)
 
 Run as a script it writes tests/data/brdf/gltf_brdf_cases.json, the expected values of
-tests/materials.rs (`brdf_matches_the_numpy_reference`):
+tests/materials.rs (`brdf_matches_the_numpy_reference`, and the white-furnace albedos
+`furnace` of `white_furnace_shows_the_spec_energy_loss`):
 
     python3 reference/gltf_brdf.py tests/data/brdf/gltf_brdf_cases.json
 """
@@ -48,6 +49,45 @@ def gltf_brdf(base_color, metallic, roughness, l, v, n=np.array([0.0, 0.0, 1.0])
     return (1.0 - metallic) * dielectric + metallic * metal
 
 
+def directional_albedo(base_color, metallic, roughness, theta_o_deg, n_theta=3000, n_phi=1500):
+    """E(v) = integral over the hemisphere of f_r(l, v) cos(theta_l) dl (white furnace value), by
+    the midpoint rule in (theta, phi) (phi over [0, pi], doubled: the BRDF is symmetric about
+    the plane of incidence). Vectorised restatement of gltf_brdf's formulas."""
+    c = np.asarray(base_color, dtype=np.float64)[:, None, None]
+    th = (np.arange(n_theta) + 0.5) / n_theta * (np.pi / 2)
+    ph = (np.arange(n_phi) + 0.5) / n_phi * np.pi
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    l = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)])
+    v = direction(theta_o_deg, 0.0)[:, None, None]
+    hs = l + v
+    h = hs / np.linalg.norm(hs, axis=0)
+    n_l, n_v, n_h = l[2], v[2], h[2]
+    h_v = np.sum(h * v, axis=0)
+    h_l = np.sum(h * l, axis=0)
+    alpha = roughness * roughness
+    a2 = alpha * alpha
+    d = a2 * (n_h > 0) / (np.pi * (n_h * n_h * (a2 - 1.0) + 1.0) ** 2)
+    vis = (h_l > 0) * (h_v > 0) / ((np.abs(n_l) + np.sqrt(a2 + (1 - a2) * n_l * n_l)) * (np.abs(n_v) + np.sqrt(a2 + (1 - a2) * n_v * n_v)))
+    spec = vis * d
+    w = (1.0 - np.abs(h_v)) ** 5
+    metal = spec * (c + (1.0 - c) * w)
+    f_d = 0.04 + 0.96 * w
+    dielectric = (1.0 - f_d) * c / np.pi + f_d * spec
+    f = (1.0 - metallic) * dielectric + metallic * metal
+    dw = np.sin(T) * (np.pi / 2 / n_theta) * (np.pi / n_phi)
+    return (2.0 * np.sum(f * n_l * dw, axis=(1, 2))).tolist()
+
+
+def furnace_cases():
+    out = []
+    for metallic in [0.0, 1.0]:
+        for roughness in [0.3, 0.6, 1.0]:
+            for theta_o in [0.0, 45.0, 75.0]:
+                out.append({"base_color": [1.0, 1.0, 1.0], "metallic": metallic, "roughness": roughness, "theta_o_deg": theta_o,
+                            "albedo": directional_albedo([1.0, 1.0, 1.0], metallic, roughness, theta_o)})
+    return out
+
+
 def cases():
     out = []
     base = [0.9, 0.6, 0.2]
@@ -68,7 +108,10 @@ if __name__ == "__main__":
     path = sys.argv[1] if len(sys.argv) > 1 else "tests/data/brdf/gltf_brdf_cases.json"
     doc = {"generator": "python3 reference/gltf_brdf.py " + path,
            "spec": "glTF 2.0 Appendix B (metallic-roughness BRDF), float64 numpy",
-           "cases": cases()}
+           "cases": cases(),
+           "furnace": furnace_cases()}
     with open(path, "w") as fh:
         json.dump(doc, fh, indent=1)
     print(f"wrote {len(doc['cases'])} cases to {path}")
+    for c in doc["furnace"]:
+        print(f"furnace metallic {c['metallic']} roughness {c['roughness']} theta_o {c['theta_o_deg']}: albedo {c['albedo'][0]:.4f}")

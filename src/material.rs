@@ -82,6 +82,18 @@ pub fn ggx_d(alpha: f32, n_h: f32) -> f32 {
     a2 / (PI * t * t)
 }
 
+/// D(h) for a unit half vector h in the local frame, written as a² / (π (sin²θh + a² cos²θh)²):
+/// the same value as [`ggx_d`] without the cancellation of (n·h)²(α² − 1) + 1 near the mirror
+/// direction (which in f32 costs ~2 % at roughness 0.05).
+pub fn ggx_d_h(alpha: f32, h: Vec3) -> f32 {
+    if h.z <= 0.0 {
+        return 0.0;
+    }
+    let a2 = alpha * alpha;
+    let t = (h.x * h.x + h.y * h.y) + a2 * h.z * h.z;
+    a2 / (PI * t * t)
+}
+
 /// The spec's height-correlated visibility V (includes 1/(4 |n·l| |n·v|)); χ⁺ of h·l, h·v is
 /// the caller's (both directions in the upper hemisphere make it 1).
 pub fn smith_v(alpha: f32, n_l: f32, n_v: f32) -> f32 {
@@ -117,7 +129,7 @@ pub fn eval(p: &PbrParams, wo: Vec3, wi: Vec3) -> [f32; 3] {
     }
     let v_h = wo.dot(h).abs();
     let alpha = p.alpha();
-    let spec = smith_v(alpha, n_l, n_v) * ggx_d(alpha, h.z);
+    let spec = smith_v(alpha, n_l, n_v) * ggx_d_h(alpha, h);
     let s = schlick_w(v_h);
     let f_d = 0.04 + 0.96 * s; // fresnel_mix, ior 1.5
     let m = p.metallic;
@@ -152,7 +164,7 @@ fn specular_pdf(alpha: f32, wo: Vec3, wi: Vec3) -> f32 {
     if h == Vec3::ZERO || wo.z <= 0.0 || wo.dot(h) <= 0.0 {
         return 0.0;
     }
-    smith_g1(alpha, wo.z) * ggx_d(alpha, h.z) / (4.0 * wo.z)
+    smith_g1(alpha, wo.z) * ggx_d_h(alpha, h) / (4.0 * wo.z)
 }
 
 /// Solid-angle density with which [`sample`] produces `wi` from `wo`.

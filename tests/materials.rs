@@ -1,0 +1,480 @@
+//! The glTF 2.0 metallic-roughness material (src/material.rs) as the path tracer renders it.
+//!
+//! - Pixel values of a flat glTF-material quad under one directional light against
+//!   `f_r(ω_i, ω_o) · E · cos θ_i` from the independent numpy implementation of the spec
+//!   (reference/gltf_brdf.py → tests/data/brdf/gltf_brdf_cases.json). Deterministic estimator
+//!   (one delta light, direct lighting): compared to f32 rounding (bound stated below).
+//! - White furnace: a one-sided plane under a uniform sky of radiance 1 (a convex surface sees
+//!   only sky, as a sphere would) has radiance = its directional albedo; compared with the numpy
+//!   quadrature and, for roughness 1, the closed form 2(1 − ln 2)/(1 + cos θ_o).
+//! - Sampling: Pearson chi-square of `material::sample` against `material::pdf` integrated over
+//!   (cos θ, φ) bins (pbrt-v4 / Mitsuba's BSDF tests).
+//! - Alpha MASK / BLEND, normal maps, texture transforms.
+//!
+//! Statistical checks: N independent samples, pass if |mean − expected| < 4 σ/√N (false-alarm
+//! rate 6.3e-5 per check for a normal mean; the seeds are fixed so runs are reproducible).
+
+use glam::{Vec2, Vec3};
+use tiltlens::accel::{Accel, Ray};
+use tiltlens::integrator::{Integrator, IntegratorSettings};
+use tiltlens::material::{self, PbrParams};
+use tiltlens::sampler::{PixelSampler, SamplerKind};
+use tiltlens::scene::{AlphaMode, Filter, Light, Material, Scene, Shading, TexTransform, Texture, Triangle, Wrap};
+
+fn pbr(base: [f32; 3], metallic: f32, roughness: f32) -> Material {
+    Material { name: "pbr".into(), base_color: base, shading: Shading::GltfPbr, metallic, roughness, two_sided: false, ..Default::default() }
+}
+
+/// Square [-h, h]² at height z facing +z, uv (0,0) at (−h, +h) (top-left), u along +x, v along −y.
+fn add_quad(s: &mut Scene, h: f32, z: f32, material: u32, normal: Option<Vec3>) {
+    let corners = [(-h, -h, 0.0, 1.0), (h, -h, 1.0, 1.0), (h, h, 1.0, 0.0), (-h, h, 0.0, 0.0)];
+    let b = s.positions.len() as u32;
+    for (x, y, u, v) in corners {
+        s.push_vertex(Vec3::new(x, y, z), normal, Some(Vec2::new(u, v)));
+    }
+    s.triangles.push(Triangle { v: [b, b + 1, b + 2], material });
+    s.triangles.push(Triangle { v: [b, b + 2, b + 3], material });
+}
+
+fn dir(theta_deg: f64, phi_deg: f64) -> Vec3 {
+    let (t, p) = (theta_deg.to_radians(), phi_deg.to_radians());
+    Vec3::new((t.sin() * p.cos()) as f32, (t.sin() * p.sin()) as f32, t.cos() as f32)
+}
+
+fn settings(max_depth: u32) -> IntegratorSettings {
+    IntegratorSettings { max_depth, russian_roulette_depth: 5 }
+}
+
+fn cases() -> serde_json::Value {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/brdf/gltf_brdf_cases.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+/// Relative tolerance of the f32 render against the float64 reference: measured worst case
+/// 3.1e-6 over the 240 cases (f32 has ε = 1.2e-7; a few dozen roundings), ×10 margin for other
+/// libm/sqrt implementations.
+const BOUND: f64 = 3e-5;
+
+#[test]
+fn brdf_matches_the_numpy_reference() {
+    let doc = cases();
+    let e_irr = 2.0f32;
+    let mut worst = 0.0f64;
+    let mut n = 0;
+    for c in doc["cases"].as_array().unwrap() {
+        let base: Vec<f32> = c["base_color"].as_array().unwrap().iter().map(|x| f(x) as f32).collect();
+        let (m, r) = (f(&c["metallic"]) as f32, f(&c["roughness"]) as f32);
+        let l = dir(f(&c["theta_i_deg"]), f(&c["phi_i_deg"]));
+        let v = dir(f(&c["theta_o_deg"]), f(&c["phi_o_deg"]));
+        let mut s = Scene { materials: vec![pbr([base[0], base[1], base[2]], m, r)], ..Default::default() };
+        add_quad(&mut s, 1000.0, 0.0, 0, None);
+        s.lights.push(Light::Directional { direction: -l, irradiance: [e_irr; 3] });
+        let accel = Accel::build(&s).unwrap();
+        let integ = Integrator::new(&s, &accel, settings(1));
+        let target = Vec3::new(3.0, -2.0, 0.0);
+        let ray = Ray::new(target + 300.0 * v, -v);
+        let mut smp = PixelSampler::new(SamplerKind::Independent, 0, 0, 1);
+        let got = integ.li(&ray, &mut smp).rgb;
+        let cos_i = f(&c["theta_i_deg"]).to_radians().cos();
+        for k in 0..3 {
+            let want = f(&c["f_r"][k]) * e_irr as f64 * cos_i;
+            let err = (got[k] as f64 - want).abs() / want.abs().max(1e-6);
+            worst = worst.max(err);
+            // f32 rounding: BOUND below = the measured worst case (printed) × a margin.
+            let bound = BOUND;
+            assert!(err <= bound, "case {c}: channel {k} got {} want {want} (rel {err:.2e})", got[k]);
+        }
+        n += 1;
+    }
+    eprintln!("{n} BRDF cases, worst relative error {worst:.3e}");
+    assert_eq!(n, 240);
+}
+
+#[test]
+fn white_furnace_shows_the_spec_energy_loss() {
+    let doc = cases();
+    let nsamp = 20_000u64;
+    for c in doc["furnace"].as_array().unwrap() {
+        let (m, r, th) = (f(&c["metallic"]) as f32, f(&c["roughness"]) as f32, f(&c["theta_o_deg"]));
+        let want = f(&c["albedo"][1]);
+        if m == 1.0 && r == 1.0 {
+            // Closed form for α = 1 (D = 1/π, V = 1/((1 + n·l)(1 + n·v))), metal, white base:
+            // E = 2(1 − ln 2)/(1 + cos θ_o). Checks the quadrature itself.
+            let closed = 2.0 * (1.0 - std::f64::consts::LN_2) / (1.0 + th.to_radians().cos());
+            assert!((want - closed).abs() < 1e-4, "quadrature {want} vs closed form {closed}");
+        }
+        let mut s = Scene { materials: vec![pbr([1.0; 3], m, r)], environment: [1.0; 3], ..Default::default() };
+        add_quad(&mut s, 1.0e5, 0.0, 0, None);
+        let accel = Accel::build(&s).unwrap();
+        let integ = Integrator::new(&s, &accel, settings(1));
+        let v = dir(th, 0.0);
+        let ray = Ray::new(300.0 * v, -v);
+        let (mut sum, mut sum2) = (0.0f64, 0.0f64);
+        for i in 0..nsamp {
+            let mut smp = PixelSampler::new(SamplerKind::Independent, 3, i, 11);
+            for _ in 0..4 {
+                smp.next_1d();
+            }
+            let g = integ.li(&ray, &mut smp).rgb[1] as f64;
+            sum += g;
+            sum2 += g * g;
+        }
+        let mean = sum / nsamp as f64;
+        let se = ((sum2 / nsamp as f64 - mean * mean).max(0.0) / (nsamp - 1) as f64).sqrt();
+        eprintln!("furnace metallic {m} roughness {r} θo {th}°: rendered {mean:.4} ± {se:.4}, quadrature {want:.4} (loss {:.1}%)", 100.0 * (1.0 - want));
+        assert!((mean - want).abs() < 4.0 * se + 1e-4, "furnace m {m} r {r} θo {th}: {mean} ± {se} vs {want}");
+    }
+}
+
+// ---- chi-square test of the sampling routine ----
+
+/// Regularised upper incomplete gamma Q(a, x) (Numerical Recipes §6.2: series for x < a + 1,
+/// continued fraction otherwise): the chi-square survival function is Q(k/2, χ²/2).
+fn gamma_q(a: f64, x: f64) -> f64 {
+    fn ln_gamma(z: f64) -> f64 {
+        // Lanczos (g = 7, n = 9), |error| < 1e-13 for z > 0.5.
+        let c = [0.999_999_999_999_809_9, 676.520_368_121_885_1, -1_259.139_216_722_402_8, 771.323_428_777_653_1, -176.615_029_162_140_6, 12.507_343_278_686_905, -0.138_571_095_265_720_12, 9.984_369_578_019_572e-6, 1.505_632_735_149_311_6e-7];
+        let z = z - 1.0;
+        let mut s = c[0];
+        for (i, ci) in c.iter().enumerate().skip(1) {
+            s += ci / (z + i as f64);
+        }
+        let t = z + 7.5;
+        0.5 * (2.0 * std::f64::consts::PI).ln() + (z + 0.5) * t.ln() - t + s.ln()
+    }
+    if x <= 0.0 {
+        return 1.0;
+    }
+    let gln = ln_gamma(a);
+    if x < a + 1.0 {
+        let (mut ap, mut sum, mut del) = (a, 1.0 / a, 1.0 / a);
+        for _ in 0..10_000 {
+            ap += 1.0;
+            del *= x / ap;
+            sum += del;
+            if del.abs() < sum.abs() * 1e-15 {
+                break;
+            }
+        }
+        1.0 - sum * (-x + a * x.ln() - gln).exp()
+    } else {
+        let tiny = 1e-300;
+        let mut b = x + 1.0 - a;
+        let mut c = 1.0 / tiny;
+        let mut d = 1.0 / b;
+        let mut h = d;
+        for i in 1..10_000 {
+            let an = -(i as f64) * (i as f64 - a);
+            b += 2.0;
+            d = an * d + b;
+            if d.abs() < tiny {
+                d = tiny;
+            }
+            c = b + an / c;
+            if c.abs() < tiny {
+                c = tiny;
+            }
+            d = 1.0 / d;
+            let del = d * c;
+            h *= del;
+            if (del - 1.0).abs() < 1e-15 {
+                break;
+            }
+        }
+        (-x + a * x.ln() - gln).exp() * h
+    }
+}
+
+#[test]
+fn chi_square_survival_function_known_values() {
+    // Tabulated chi-square critical values: P(χ²_k > x) for (k, x).
+    for (k, x, p) in [(1.0, 3.841, 0.05), (10.0, 18.307, 0.05), (100.0, 135.807, 0.01), (2.0, 9.210, 0.01)] {
+        let q = gamma_q(k / 2.0, x / 2.0);
+        assert!((q - p).abs() < 2e-4, "k {k} x {x}: {q} vs {p}");
+    }
+}
+
+#[test]
+fn sampling_matches_pdf_chi_square() {
+    // Each lobe alone and mixed: metal (p_spec = 1: the VNDF lobe alone), black dielectric
+    // (Dw = 0: the specular lobe alone, dielectric Fresnel), white rough dielectric (both).
+    // Significance: reject if p < 0.01 / (number of tests) (Šidák/Bonferroni over the whole
+    // test, as Mitsuba's chi2 tests do): overall false-alarm rate ≤ 1 %.
+    let configs: Vec<(&str, PbrParams, f64)> = vec![
+        ("metal r0.3", PbrParams { base_color: [0.9, 0.7, 0.4], metallic: 1.0, roughness: 0.3 }, 30.0),
+        ("metal r0.6", PbrParams { base_color: [0.9, 0.7, 0.4], metallic: 1.0, roughness: 0.6 }, 70.0),
+        ("metal r1", PbrParams { base_color: [0.9, 0.7, 0.4], metallic: 1.0, roughness: 1.0 }, 45.0),
+        ("black dielectric r0.5", PbrParams { base_color: [0.0; 3], metallic: 0.0, roughness: 0.5 }, 60.0),
+        ("white dielectric r0.5", PbrParams { base_color: [1.0; 3], metallic: 0.0, roughness: 0.5 }, 20.0),
+        ("half metal r0.4", PbrParams { base_color: [0.5, 0.8, 0.3], metallic: 0.5, roughness: 0.4 }, 75.0),
+        ("diffuse-heavy r1", PbrParams { base_color: [0.8; 3], metallic: 0.0, roughness: 1.0 }, 10.0),
+    ];
+    let alpha_sig = 0.01 / configs.len() as f64;
+    for (name, p, th) in &configs {
+        let wo = dir(*th, 15.0);
+        let (pv, dof) = chi_square(|u| material::sample(p, wo, u).map(|s| s.wi), |wi| material::pdf(p, wo, wi), 400_000);
+        eprintln!("chi-square {name} θo {th}°: p = {pv:.4} ({dof} dof), p_spec = {:.3}", material::specular_probability(p, wo));
+        assert!(pv > alpha_sig, "{name}: sampled directions do not follow pdf (p = {pv:.2e} < {alpha_sig:.2e})");
+    }
+}
+
+/// A wrong pdf must fail the same test (the test can fail).
+#[test]
+fn chi_square_rejects_a_mismatched_pdf() {
+    // Sample with one roughness, test against the pdf of another.
+    let p_sample = PbrParams { base_color: [0.9; 3], metallic: 1.0, roughness: 0.5 };
+    let p_wrong = PbrParams { roughness: 0.55, ..p_sample };
+    let wo = dir(40.0, 0.0);
+    let (ps, _) = chi_square(|u| material::sample(&p_sample, wo, u).map(|s| s.wi), |wi| material::pdf(&p_wrong, wo, wi), 400_000);
+    assert!(ps < 1e-6, "a 10% roughness error should be detected, p = {ps}");
+}
+
+/// Pearson chi-square of sampled directions against the integrated pdf over a (cos θ, φ) grid
+/// (16 × 32 cells, the pdf integrated by a 24 × 24 midpoint rule per cell), plus one cell for
+/// "no sample" (directions below the horizon, whose mass the pdf does not have). Cells with
+/// expected count < 5 are pooled into one (pbrt-v4 / Mitsuba `chi2`). Returns (p-value, dof).
+fn chi_square(sample: impl Fn((f32, f32)) -> Option<Vec3>, pdf: impl Fn(Vec3) -> f32, n: u64) -> (f64, usize) {
+    const NT: usize = 16;
+    const NP: usize = 32;
+    const SUB: usize = 24;
+    let mut observed = vec![0.0f64; NT * NP + 1];
+    let mut rng = PixelSampler::new(SamplerKind::Independent, 5, 0, 3);
+    for i in 0..n {
+        if i % 1024 == 0 {
+            rng = PixelSampler::new(SamplerKind::Independent, 5, i, 3);
+        }
+        let u = ((rng.next_1d() as f32).min(0.999_999_9), (rng.next_1d() as f32).min(0.999_999_9));
+        match sample(u) {
+            Some(wi) => {
+                let ct = wi.z.clamp(0.0, 1.0) as f64;
+                let phi = (wi.y as f64).atan2(wi.x as f64).rem_euclid(2.0 * std::f64::consts::PI);
+                let it = ((ct * NT as f64) as usize).min(NT - 1);
+                let ip = ((phi / (2.0 * std::f64::consts::PI) * NP as f64) as usize).min(NP - 1);
+                observed[it * NP + ip] += 1.0;
+            }
+            None => observed[NT * NP] += 1.0,
+        }
+    }
+    let (dct, dphi) = (1.0 / NT as f64, 2.0 * std::f64::consts::PI / NP as f64);
+    let mut expected = vec![0.0f64; NT * NP + 1];
+    let mut total = 0.0;
+    for it in 0..NT {
+        for ip in 0..NP {
+            let mut acc = 0.0;
+            for a in 0..SUB {
+                for b in 0..SUB {
+                    let ct = (it as f64 + (a as f64 + 0.5) / SUB as f64) * dct;
+                    let phi = (ip as f64 + (b as f64 + 0.5) / SUB as f64) * dphi;
+                    let st = (1.0 - ct * ct).max(0.0).sqrt();
+                    acc += pdf(Vec3::new((st * phi.cos()) as f32, (st * phi.sin()) as f32, ct as f32)) as f64;
+                }
+            }
+            // dω = d(cos θ) dφ.
+            let e = acc / (SUB * SUB) as f64 * dct * dphi;
+            expected[it * NP + ip] = e * n as f64;
+            total += e;
+        }
+    }
+    expected[NT * NP] = (1.0 - total).max(0.0) * n as f64;
+    let (mut chi2, mut cells) = (0.0, 0usize);
+    let (mut pool_e, mut pool_o) = (0.0, 0.0);
+    for i in 0..expected.len() {
+        if expected[i] < 5.0 {
+            pool_e += expected[i];
+            pool_o += observed[i];
+        } else {
+            let d = observed[i] - expected[i];
+            chi2 += d * d / expected[i];
+            cells += 1;
+        }
+    }
+    if pool_e > 0.0 || pool_o > 0.0 {
+        // A pooled cell with (almost) no expected mass but observations is a clear failure.
+        let d = pool_o - pool_e;
+        chi2 += d * d / pool_e.max(1e-3);
+        cells += 1;
+    }
+    let dof = cells.saturating_sub(1).max(1);
+    (gamma_q(dof as f64 / 2.0, chi2 / 2.0), dof)
+}
+
+// ---- alpha, normal maps, texture transforms ----
+
+fn const_texture(name: &str, c: [f32; 3]) -> Texture {
+    Texture { name: name.into(), width: 1, height: 1, texels: vec![c], wrap_s: Wrap::Repeat, wrap_t: Wrap::Repeat, filter: Filter::Nearest }
+}
+
+/// A black-backed emissive wall at z = −10 (radiance 2) behind a glTF quad at z = 0.
+fn alpha_scene(mode: AlphaMode, alpha: f32) -> Scene {
+    let mut s = Scene::default();
+    let mut m = pbr([0.5; 3], 0.0, 0.5);
+    m.alpha_mode = mode;
+    m.alpha = alpha;
+    m.two_sided = true;
+    s.materials.push(m);
+    s.materials.push(Material { name: "wall".into(), base_color: [0.0; 3], emission: [2.0; 3], two_sided: true, ..Default::default() });
+    add_quad(&mut s, 100.0, 0.0, 0, None);
+    add_quad(&mut s, 1000.0, -10.0, 1, None);
+    s
+}
+
+#[test]
+fn alpha_mask_shows_what_is_behind() {
+    let ray = Ray::new(Vec3::new(1.0, 2.0, 300.0), Vec3::NEG_Z);
+    for (alpha, passes) in [(0.3f32, true), (0.7, false)] {
+        let s = alpha_scene(AlphaMode::Mask, alpha); // cutoff 0.5
+        let accel = Accel::build(&s).unwrap();
+        let integ = Integrator::new(&s, &accel, settings(1));
+        let mut smp = PixelSampler::new(SamplerKind::Independent, 0, 0, 1);
+        let out = integ.li(&ray, &mut smp);
+        if passes {
+            assert_eq!(out.rgb, [2.0; 3], "masked quad must show the wall");
+            assert!((out.depth_mm - 310.0).abs() < 1e-3, "depth through the mask: {}", out.depth_mm);
+        } else {
+            assert!(out.rgb[1] < 2.0, "opaque part must hide the wall: {:?}", out.rgb);
+            assert!((out.depth_mm - 300.0).abs() < 1e-3);
+        }
+    }
+}
+
+#[test]
+fn alpha_blend_passes_one_minus_alpha_of_rays() {
+    // Fraction of camera rays reaching the wall ~ Binomial(n, 1 − α); the rays differ in origin
+    // so each gets its own hash decision. Check within 4σ.
+    let alpha = 0.25f32;
+    let s = alpha_scene(AlphaMode::Blend, alpha);
+    let accel = Accel::build(&s).unwrap();
+    let integ = Integrator::new(&s, &accel, settings(0));
+    let n = 20_000;
+    let mut through = 0;
+    for i in 0..n {
+        let x = (i % 200) as f32 * 0.37 - 37.0;
+        let y = (i / 200) as f32 * 0.41 - 20.0;
+        let mut smp = PixelSampler::new(SamplerKind::Independent, i as u64, 0, 1);
+        let out = integ.li(&Ray::new(Vec3::new(x, y, 300.0), Vec3::NEG_Z), &mut smp);
+        if out.rgb[0] > 1.0 {
+            through += 1;
+        }
+    }
+    let frac = through as f64 / n as f64;
+    let p = 1.0 - alpha as f64;
+    let sigma = (p * (1.0 - p) / n as f64).sqrt();
+    eprintln!("blend: {frac:.4} of rays pass (expected {p}, σ {sigma:.4})");
+    assert!((frac - p).abs() < 4.0 * sigma);
+    // Same ray, same decision (deterministic per sample).
+    let r = Ray::new(Vec3::new(0.3, 0.3, 300.0), Vec3::NEG_Z);
+    let a = integ.li(&r, &mut PixelSampler::new(SamplerKind::Independent, 0, 0, 1)).rgb;
+    let b = integ.li(&r, &mut PixelSampler::new(SamplerKind::Independent, 0, 0, 1)).rgb;
+    assert_eq!(a, b);
+}
+
+#[test]
+fn alpha_mask_lets_shadow_rays_through() {
+    // A directional light from +z shines through a masked quad (alpha 0.3 < 0.5) onto a
+    // diffuse floor: full irradiance E, radiance ρE/π. Opaque (alpha 0.7): shadow (0).
+    for (alpha, lit) in [(0.3f32, true), (0.7, false)] {
+        let mut s = Scene::default();
+        let mut m = pbr([0.5; 3], 0.0, 0.5);
+        m.alpha_mode = AlphaMode::Mask;
+        m.alpha = alpha;
+        m.two_sided = true;
+        s.materials.push(m);
+        s.materials.push(Material { name: "floor".into(), base_color: [0.6; 3], two_sided: true, ..Default::default() });
+        add_quad(&mut s, 500.0, 50.0, 0, None);
+        add_quad(&mut s, 1000.0, 0.0, 1, None);
+        s.lights.push(Light::Directional { direction: Vec3::NEG_Z, irradiance: [3.0; 3] });
+        let accel = Accel::build(&s).unwrap();
+        let integ = Integrator::new(&s, &accel, settings(1));
+        // Camera ray to the floor from below the masked quad's plane (between quad and floor).
+        let ray = Ray::new(Vec3::new(0.0, 0.0, 20.0), Vec3::new(0.1, 0.0, -1.0).normalize());
+        let got = integ.li(&ray, &mut PixelSampler::new(SamplerKind::Independent, 0, 0, 1)).rgb[1];
+        let want = if lit { 0.6 * 3.0 / std::f32::consts::PI } else { 0.0 };
+        assert!((got - want).abs() <= 1e-5 * want.max(1.0), "alpha {alpha}: {got} vs {want}");
+    }
+}
+
+#[test]
+fn normal_map_tilts_the_shading_normal_along_the_tangent() {
+    // A tangent-space normal (sin a, 0, cos a) on a quad whose u runs along +x must shade like
+    // the same quad with the shading normal (sin a, 0, cos a) in world space; (0, sin a, cos a)
+    // (green = −∂p/∂v = +y here) like world normal (0, sin a, cos a).
+    let a = 0.3f32;
+    for (tex_n, world_n) in [(Vec3::new(a.sin(), 0.0, a.cos()), Vec3::new(a.sin(), 0.0, a.cos())), (Vec3::new(0.0, a.sin(), a.cos()), Vec3::new(0.0, a.sin(), a.cos()))] {
+        let render = |mapped: bool| {
+            let mut s = Scene::default();
+            let mut m = pbr([0.7, 0.5, 0.3], 0.2, 0.4);
+            if mapped {
+                s.textures.push(const_texture("n", (tex_n * 0.5 + Vec3::splat(0.5)).to_array()));
+                m.normal_texture = Some(0);
+            }
+            s.materials.push(m);
+            add_quad(&mut s, 1000.0, 0.0, 0, Some(if mapped { Vec3::Z } else { world_n }));
+            s.lights.push(Light::Directional { direction: -dir(35.0, 20.0), irradiance: [2.0; 3] });
+            let accel = Accel::build(&s).unwrap();
+            let integ = Integrator::new(&s, &accel, settings(1));
+            let v = dir(50.0, 200.0);
+            integ.li(&Ray::new(300.0 * v, -v), &mut PixelSampler::new(SamplerKind::Independent, 0, 0, 1)).rgb
+        };
+        let (got, want) = (render(true), render(false));
+        for k in 0..3 {
+            // The texel stores n/2 + 1/2 in f32 and the mapped normal is re-normalised: a few ulp.
+            assert!((got[k] - want[k]).abs() <= 1e-4 * want[k].abs(), "normal map {tex_n}: {got:?} vs {want:?}");
+        }
+        assert_ne!(render(true), render(false).map(|_| 0.0));
+    }
+}
+
+#[test]
+fn texture_transform_is_the_extensions_matrix() {
+    // translation · rotation · scale with GLSL's column-major rotation mat3(cos, sin, 0, −sin,
+    // cos, 0, 0, 0, 1): (u, v) ↦ offset + (cos·su − sin·sv, sin·su + cos·sv). By hand for
+    // rotation 90°, scale (2, 3), offset (0.5, 0.25): (1, 1) → scale (2, 3) → rotate (−3, 2)
+    // → offset (−2.5, 2.25).
+    let t = TexTransform { offset: [0.5, 0.25], rotation_rad: std::f32::consts::FRAC_PI_2, scale: [2.0, 3.0] };
+    let uv = t.apply(Vec2::new(1.0, 1.0));
+    assert!((uv - Vec2::new(-2.5, 2.25)).length() < 1e-6, "{uv}");
+}
+
+#[test]
+fn diffuse_scene_ignores_pbr_fields() {
+    // A Diffuse material renders ρ E cosθ/π whatever its (unused) metallic/roughness say.
+    let mut m = Material { name: "d".into(), base_color: [0.4; 3], metallic: 1.0, roughness: 0.1, ..Default::default() };
+    m.two_sided = false;
+    let mut s = Scene { materials: vec![m], ..Default::default() };
+    add_quad(&mut s, 1000.0, 0.0, 0, None);
+    s.lights.push(Light::Directional { direction: -dir(30.0, 0.0), irradiance: [2.0; 3] });
+    let accel = Accel::build(&s).unwrap();
+    let integ = Integrator::new(&s, &accel, settings(1));
+    let got = integ.li(&Ray::new(Vec3::new(0.0, 0.0, 100.0), Vec3::NEG_Z), &mut PixelSampler::new(SamplerKind::Independent, 0, 0, 1)).rgb[0];
+    let want = 0.4 * 2.0 * (30f32.to_radians().cos()) / std::f32::consts::PI;
+    assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+}
+
+#[test]
+fn gltf_materials_load_as_pbr_or_diffuse() {
+    use tiltlens::scene::gltf::{load_gltf_with, GltfOptions};
+    use tiltlens::scene::LoadTransform;
+    // quad_textured.gltf (Blender exporter): metallicFactor 0, roughnessFactor 0.5, doubleSided.
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/quad_textured.gltf"));
+    let mut s = Scene::default();
+    load_gltf_with(path, &LoadTransform::new(1000.0), GltfOptions::default(), &mut s).unwrap();
+    let m = &s.materials[0];
+    assert_eq!((m.shading, m.metallic, m.roughness, m.alpha_mode), (Shading::GltfPbr, 0.0, 0.5, AlphaMode::Opaque));
+    let mut s = Scene::default();
+    load_gltf_with(path, &LoadTransform::new(1000.0), GltfOptions { diffuse_materials: true }, &mut s).unwrap();
+    assert_eq!(s.materials[0].shading, Shading::Diffuse);
+}
+
+#[test]
+fn mitsuba_export_refuses_what_it_cannot_represent() {
+    let mut s = Scene { materials: vec![pbr([0.5; 3], 0.0, 0.5)], ..Default::default() };
+    add_quad(&mut s, 100.0, -500.0, 0, None);
+    let ls = tiltlens::scene::description::load_scene_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/crosscheck/c_cornell_box.toml"))).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let e = tiltlens::mitsuba_export::export_scene(&s, &ls.camera, 1, 4, dir.path()).unwrap_err().to_string();
+    assert!(e.contains("materials[0]") && e.contains("materials = \"diffuse\""), "{e}");
+}
