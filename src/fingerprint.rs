@@ -70,7 +70,7 @@ impl Fnv64 {
 /// Fingerprint of the loaded scene content (see the module docs).
 pub fn scene_fingerprint(scene: &Scene) -> String {
     // Destructured so that a new Scene field cannot be forgotten here (it would not compile).
-    let Scene { positions, normals, uvs, triangles, materials, textures, lights, environment } = scene;
+    let Scene { positions, normals, uvs, triangles, materials, textures, lights, environment, environment_map } = scene;
     let mut h = Fnv64::default();
     h.str("scene/v1");
     h.u64(positions.len() as u64);
@@ -165,6 +165,12 @@ pub fn scene_fingerprint(scene: &Scene) -> String {
         }
     }
     h.f32s(environment);
+    if let Some(m) = environment_map {
+        h.str("environment_map").str(&m.source).u32(m.width).u32(m.height).f32(m.rotation_deg);
+        for t in &m.texels {
+            h.f32s(t);
+        }
+    }
     h.hex()
 }
 

@@ -184,7 +184,7 @@ fn add_scaled(acc: &mut [f32; 3], beta: [f32; 3], c: [f32; 3], w: f32) {
 impl<'a> Integrator<'a> {
     /// Builds the light distribution once.
     pub fn new(scene: &'a Scene, accel: &'a Accel, settings: IntegratorSettings) -> Integrator<'a> {
-        let any_emission = scene.environment != [0.0; 3] || scene.materials.iter().any(|m| m.is_emissive());
+        let any_emission = scene.has_environment() || scene.materials.iter().any(|m| m.is_emissive());
         let any_alpha = scene.materials.iter().any(|m| m.has_alpha());
         Integrator { scene, accel, settings, lights: LightSampler::new(scene), any_emission, any_alpha }
     }
@@ -340,9 +340,15 @@ impl<'a> Integrator<'a> {
         let mut pass_dist = 0.0f32;
         loop {
             let Some(hit) = self.accel.intersect(&ray) else {
+                if scene.environment_map.is_some() {
+                    let env = scene.environment_radiance(ray.dir);
+                    let w = prev_bsdf_pdf.map_or(1.0, |pb| power_heuristic(pb, self.lights.pdf_environment(scene, ray.dir)));
+                    add_scaled(&mut l, beta, env, w);
+                    break;
+                }
                 let env = scene.environment;
                 if env != [0.0; 3] {
-                    let w = prev_bsdf_pdf.map_or(1.0, |pb| power_heuristic(pb, self.lights.pdf_environment()));
+                    let w = prev_bsdf_pdf.map_or(1.0, |pb| power_heuristic(pb, self.lights.pdf_environment(scene, ray.dir)));
                     add_scaled(&mut l, beta, env, w);
                 }
                 break;

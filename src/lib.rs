@@ -53,6 +53,7 @@ pub mod output;
 pub mod render;
 pub mod lights;
 pub mod material;
+pub mod envmap;
 pub mod integrator;
 pub mod pipeline;
 pub mod dataset;

@@ -9,7 +9,8 @@
 //! - point light: Φ = 4π·I; spot: Φ = 2π·I·(1 − (cos θ_inner + cos θ_outer)/2) (pbrt-v4's
 //!   estimate); directional: Φ = π·R²·E; constant environment: Φ = 4π·π·R²·L (R = scene
 //!   bounding-sphere radius, pbrt-v4 `DistantLight`/`UniformInfiniteLight::Phi`);
-//! - the environment is sampled uniformly over the sphere (p_ω = 1/4π).
+//! - the constant environment is sampled uniformly over the sphere (p_ω = 1/4π); an environment
+//!   map by its luminance (crate::envmap), Φ from its mean luminance.
 //!
 //! Spot fall-off follows glTF KHR_lights_punctual: with cd = cos(angle to the spot axis),
 //! attenuation = clamp((cd − cos θ_outer)/(cos θ_inner − cos θ_outer), 0, 1)².
@@ -182,7 +183,11 @@ impl LightSampler {
                 power.push(phi);
             }
         }
-        let env_phi = 4.0 * PI * PI * scene_radius * scene_radius * luminance(scene.environment);
+        let env_lum = match &scene.environment_map {
+            Some(m) => m.mean_luminance,
+            None => luminance(scene.environment),
+        };
+        let env_phi = 4.0 * PI * PI * scene_radius * scene_radius * env_lum;
         if env_phi > 0.0 && env_phi.is_finite() {
             entries.push(LightRef::Environment);
             power.push(env_phi);
@@ -273,9 +278,15 @@ impl LightSampler {
         }
     }
 
-    /// Density (selection × solid angle) of the environment for any direction.
-    pub fn pdf_environment(&self) -> f32 {
-        self.environment_pmf / (4.0 * PI)
+    /// Density (selection × solid angle) with which the environment is sampled in world
+    /// direction `d` (uniform over the sphere for a constant environment).
+    #[inline]
+    pub fn pdf_environment(&self, scene: &Scene, d: Vec3) -> f32 {
+        match &scene.environment_map {
+            Some(m) if self.environment_pmf > 0.0 => self.environment_pmf * m.pdf(d),
+            Some(_) => 0.0,
+            None => self.environment_pmf / (4.0 * PI),
+        }
     }
 
     /// Sample a light as seen from surface point `p` (error bound `p_error`, unit geometric
@@ -341,6 +352,16 @@ impl LightSampler {
                     Some(LightSample { wi, li: *irradiance, pdf: pmf, is_delta: true, shadow_ray: Ray::new(o, wi) })
                 }
             },
+            LightRef::Environment if scene.environment_map.is_some() => {
+                let m = scene.environment_map.as_ref()?;
+                let (wi, pdf_dir) = m.sample(u)?;
+                let li = m.eval(wi);
+                if li == [0.0; 3] {
+                    return None;
+                }
+                let o = offset_ray_origin(p, p_error, n, wi);
+                Some(LightSample { wi, li, pdf: pmf * pdf_dir, is_delta: false, shadow_ray: Ray::new(o, wi) })
+            }
             LightRef::Environment => {
                 let wi = uniform_sphere(u);
                 let o = offset_ray_origin(p, p_error, n, wi);

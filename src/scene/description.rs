@@ -42,6 +42,9 @@
 //!
 //! [environment]
 //! radiance = [0, 0, 0]           # constant radiance of rays leaving the scene (default black)
+//! # map = "sky.hdr"              # or an equirectangular .hdr / .exr map (crate::envmap) with
+//! # rotation_deg = 0.0           #   its turn about +y and a radiance scale
+//! # intensity = 1.0
 //!
 //! [camera]
 //! radiometry = "irradiance"      # or "radiance" (camera.rs)
@@ -348,6 +351,10 @@ struct LightToml {
 struct EnvironmentToml {
     #[serde(default)]
     radiance: [f64; 3],
+    /// Equirectangular HDR map (.hdr / .exr), relative to the scene file (crate::envmap).
+    map: Option<PathBuf>,
+    rotation_deg: Option<f64>,
+    intensity: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -531,6 +538,7 @@ pub fn load_scene_file(path: &Path) -> Result<LoadedScene> {
     }
     if let Some(env) = &desc.environment {
         scene.environment = ctx.color("environment.radiance", env.radiance)?;
+        load_environment_map(&ctx, &dir, env, &mut scene)?;
     }
     scene.validate().map_err(|e| ctx.wrap("scene", e))?;
 
@@ -543,6 +551,30 @@ pub fn load_scene_file(path: &Path) -> Result<LoadedScene> {
     };
     let camera = build_camera(&camera_desc).map_err(|e| ctx.wrap("camera", e))?;
     Ok(LoadedScene { scene, camera, camera_desc, render: desc.render, output, sweep: desc.sweep, path: path.to_path_buf() })
+}
+
+/// `[environment] map / rotation_deg / intensity`: load the map (errors name the file and key).
+fn load_environment_map(ctx: &Ctx, dir: &Path, env: &EnvironmentToml, scene: &mut Scene) -> Result<()> {
+    let Some(map) = &env.map else {
+        for (k, v) in [("rotation_deg", env.rotation_deg), ("intensity", env.intensity)] {
+            if v.is_some() {
+                return Err(ctx.bad(&format!("environment.{k}"), v.unwrap_or(0.0), "only applies with environment.map"));
+            }
+        }
+        return Ok(());
+    };
+    if env.radiance != [0.0; 3] {
+        return Err(ctx.bad("environment.radiance", format!("{:?}", env.radiance), "give either `radiance` or `map`, not both"));
+    }
+    let rotation = ctx.finite("environment.rotation_deg", env.rotation_deg.unwrap_or(0.0))?;
+    let intensity = ctx.finite("environment.intensity", env.intensity.unwrap_or(1.0))?;
+    if intensity < 0.0 {
+        return Err(ctx.bad("environment.intensity", intensity, "must be ≥ 0"));
+    }
+    let key = format!("environment.map in {}", ctx.file.display());
+    let m = crate::envmap::EnvMap::load(&dir.join(map), &key, intensity as f32, rotation as f32)?;
+    scene.environment_map = Some(std::sync::Arc::new(m));
+    Ok(())
 }
 
 fn validate_render(ctx: &Ctx, r: &RenderSettings) -> Result<()> {

@@ -200,8 +200,11 @@ pub struct Scene {
     pub materials: Vec<Material>,
     pub textures: Vec<Texture>,
     pub lights: Vec<Light>,
-    /// Constant environment radiance (linear RGB) seen by rays that leave the scene.
+    /// Constant environment radiance (linear RGB) seen by rays that leave the scene (unused when
+    /// `environment_map` is set).
     pub environment: [f32; 3],
+    /// An HDR environment map (equirectangular, importance-sampled), replacing `environment`.
+    pub environment_map: Option<std::sync::Arc<crate::envmap::EnvMap>>,
 }
 
 pub mod description;
@@ -232,6 +235,20 @@ impl LoadTransform {
 }
 
 impl Scene {
+    /// Whether rays leaving the scene pick up any light.
+    pub fn has_environment(&self) -> bool {
+        self.environment_map.is_some() || self.environment != [0.0; 3]
+    }
+
+    /// Radiance arriving along the escaping direction `d` (the map, or the constant).
+    #[inline]
+    pub fn environment_radiance(&self, d: glam::Vec3) -> [f32; 3] {
+        match &self.environment_map {
+            Some(m) => m.eval(d),
+            None => self.environment,
+        }
+    }
+
     /// Axis-aligned bounds (min, max) of the vertices referenced by triangles, or `None` for an
     /// empty scene.
     pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
