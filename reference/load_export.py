@@ -15,7 +15,7 @@ Mapping (each choice measured or documented in shared/MITSUBA-NOTES.md):
   the top row, which is the glTF/tiltlens convention (checked in test_pupil_sensor.py);
 - emission: `area` emitter (one-sided, front = counter-clockwise face, as in tiltlens);
 - lights: `point`, `spot` (cutoff = outer cone, beam_width = inner cone), `directional`;
-  environment: `constant`;
+  environment: `constant`, or `envmap` for an environment map (same axes; rotation about +y);
 - film `hdrfilm` with a box filter and rgb pixels; `independent` sampler; `path` integrator with
   `mitsuba_max_depth` (= tiltlens depth + 1);
 - camera: Mitsuba's `thinlens`/`perspective` when the export says it is exact (far_clip raised:
@@ -217,7 +217,18 @@ def scene_dict(export_dir, spp=None, seed=0, camera="auto", override=None, max_d
         else:
             raise ValueError(f"{export_dir}/scene.json: unknown light type {t!r}")
     env = [float(x) for x in doc.get("environment", [0, 0, 0])]
-    if any(x > 0 for x in env):
+    emap = doc.get("environment_map")
+    if emap:
+        # tiltlens's map frame is Mitsuba's envmap frame (test_envmap_orientation.py); its
+        # rotation about +y is Mitsuba's right-handed rotate. Mitsuba filters bilinearly,
+        # tiltlens takes the nearest texel (equal for maps smooth at texel scale).
+        data = np.array(mi.Bitmap(os.path.join(export_dir, emap["file"])), dtype=np.float32)[:, :, :3]
+        out["environment"] = {
+            "type": "envmap",
+            "bitmap": mi.Bitmap(np.ascontiguousarray(data)),
+            "to_world": mi.ScalarTransform4f().rotate([0, 1, 0], float(emap["rotation_deg"])),
+        }
+    elif any(x > 0 for x in env):
         out["environment"] = {"type": "constant", "radiance": _rgb(env)}
     return out
 

@@ -20,6 +20,8 @@
 //!   "film": {"width": W, "height": H},
 //!   "integrator": {"max_depth_tiltlens": N, "mitsuba_max_depth": N + 1, "spp": S},
 //!   "environment": [r, g, b],                          // constant radiance of escaping rays
+//!   "environment_map": null | {"file", "width", "height", "rotation_deg", "source"},
+//!                      // equirectangular radiance (replaces "environment"), Mitsuba `envmap` axes
 //!   "textures": [{"file", "width", "height", "wrap_s", "wrap_t", "filter", "name"}],
 //!   "shapes": [{"ply", "material", "triangles", "vertices", "has_normals", "has_uvs",
 //!               "two_sided",
@@ -357,8 +359,22 @@ pub fn export_scene(scene: &Scene, camera: &PupilCamera, max_depth: u32, spp: u3
             Light::Directional { direction, irradiance } => json!({"type": "directional", "direction": v3(*direction), "irradiance": irradiance}),
         })
         .collect();
+    // The environment map: its texels (intensity applied) as a float32 EXR and its rotation about
+    // +y; crate::envmap's orientation is Mitsuba's `envmap` convention (checked by
+    // reference/test_envmap_orientation.py). Mitsuba interpolates the map bilinearly where
+    // tiltlens looks up the nearest texel: equal for maps smooth at texel scale.
+    let environment_map = match &scene.environment_map {
+        Some(m) => {
+            let file = "textures/environment.exr";
+            let chans: Vec<Vec<f32>> = (0..3).map(|k| m.texels.iter().map(|t| t[k]).collect()).collect();
+            crate::output::write_exr_channels(&dir.join(file), m.width, m.height, &[("R", &chans[0]), ("G", &chans[1]), ("B", &chans[2])])?;
+            json!({"file": file, "width": m.width, "height": m.height, "rotation_deg": m.rotation_deg, "source": m.source})
+        }
+        None => Value::Null,
+    };
     let doc = json!({
         "format": FORMAT,
+        "environment_map": environment_map,
         "units": "mm",
         "film": {"width": camera.grid.width_px, "height": camera.grid.height_px},
         "integrator": {"max_depth_tiltlens": max_depth, "mitsuba_max_depth": max_depth + 1, "spp": spp},

@@ -754,3 +754,49 @@ fn environment_map_files_load_and_errors_name_file_and_key() {
         }
     }
 }
+
+#[test]
+fn blender_pbr_scene_renders() {
+    // tests/data/pbr_panels.glb (Blender 5.0.1 exporter, tests/data/make_blender_pbr.py):
+    // metallic-roughness texture, normal map, alpha MASK with KHR_texture_transform, BLEND,
+    // in front of a green emissive backdrop. Rendered by the CLI with the file's camera.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p.exr");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_tiltlens"))
+        .args(["render", concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/pbr_panels.glb"), "--width", "160", "--spp", "16", "-q", "-o"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let img = tiltlens::output::read_exr_channels(&out).unwrap();
+    assert_eq!((img.width, img.height), (160, 120));
+    let (r, g, b) = (img.get("R").unwrap(), img.get("G").unwrap(), img.get("B").unwrap());
+    // Panel k (centre x = −1.5 + k m, 0.8 m square, 5 m from a yfov 40° camera at its height):
+    // half-size 0.4/5/tan 20° × 60 px = 13.2 px; its interior, 2 px in from the edges.
+    let rect = |cx_m: f64| {
+        let t = 20f64.to_radians().tan();
+        let (cc, h) = (80.0 + cx_m / 5.0 / t * 60.0, 0.4 / 5.0 / t * 60.0);
+        let (c0, c1, r0, r1) = ((cc - h) as usize + 2, (cc + h) as usize - 1, (60.0 - h) as usize + 2, (60.0 + h) as usize - 1);
+        let mut v = Vec::new();
+        for row in r0..r1 {
+            for col in c0..c1 {
+                v.push(row * 160 + col);
+            }
+        }
+        v
+    };
+    // "Backdrop-like": green dominates (the backdrop is (0.2, 0.9, 0.2)); no panel colour is.
+    let backdrop_frac = |px: &[usize]| px.iter().filter(|&&i| g[i] > 2.0 * r[i]).count() as f64 / px.len() as f64;
+    let (metal, bumpy, masked, blend) = (rect(-1.5), rect(-0.5), rect(0.5), rect(1.5));
+    assert_eq!(backdrop_frac(&metal), 0.0, "opaque panel shows the backdrop");
+    assert_eq!(backdrop_frac(&bumpy), 0.0, "opaque panel shows the backdrop");
+    // Half the masked panel's area has alpha 0 (4 x 4 checker after the transform); pixels on
+    // cell borders mix both: measured 0.446; accept 0.35–0.65.
+    let f = backdrop_frac(&masked);
+    assert!((0.35..=0.65).contains(&f), "masked panel: {f} of its pixels show the backdrop");
+    // Blended (alpha 0.5, blue): a mixture — bluer than the backdrop, less green than it
+    // (measured mean G 0.63, B 0.48; backdrop G ≈ 0.93, B ≈ 0.23).
+    let mean = |c: &[f32], px: &[usize]| px.iter().map(|&i| c[i] as f64).sum::<f64>() / px.len() as f64;
+    let (bg, bb) = (mean(g, &blend), mean(b, &blend));
+    assert!(bg > 0.35 && bg < 0.85 && bb > 0.35, "blend panel mean G {bg} B {bb}");
+}

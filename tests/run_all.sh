@@ -21,6 +21,7 @@ python3 tests/readme_examples.py --python "$PY"
 echo "== Mitsuba 3 reference: pupil-sensor self-test =="
 "$PY" reference/test_pupil_sensor.py
 "$PY" reference/test_crosscheck.py
+"$PY" reference/test_envmap_orientation.py
 
 echo "== Mitsuba 3 cross-check scenes =="
 # (the cross-check scenes are listed in reference/crosscheck_scenes.txt)

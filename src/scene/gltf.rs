@@ -60,6 +60,20 @@ pub struct GltfOptions {
     pub diffuse_materials: bool,
 }
 
+/// The typed `KHR_texture_transform` of a textureInfo (the `gltf` crate parses it there; on a
+/// normalTexture it stays a raw extension value) as the JSON that [`texture_transform`] reads.
+fn info_transform(info: &::gltf::texture::Info) -> Option<serde_json::Value> {
+    let t = info.texture_transform()?;
+    let mut m = serde_json::Map::new();
+    m.insert("offset".into(), serde_json::json!(t.offset()));
+    m.insert("rotation".into(), serde_json::json!(t.rotation()));
+    m.insert("scale".into(), serde_json::json!(t.scale()));
+    if let Some(tc) = t.tex_coord() {
+        m.insert("texCoord".into(), serde_json::json!(tc));
+    }
+    Some(serde_json::Value::Object(m))
+}
+
 /// A textureInfo's `KHR_texture_transform` (None when absent or the identity). A `texCoord`
 /// other than 0 (on the textureInfo or as the extension's override) is an error: only
 /// TEXCOORD_0 is loaded.
@@ -350,7 +364,7 @@ impl<'a> Loader<'a> {
         let mut transforms = TextureTransforms::default();
         if let Some(info) = pbr.base_color_texture() {
             let k = key("pbrMetallicRoughness.baseColorTexture");
-            transforms.base_color = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+            transforms.base_color = texture_transform(info_transform(&info).as_ref(), info.tex_coord(), &k, self.path)?;
             m.base_color_texture = Some(self.texture(info.texture(), TexKind::Srgb, &name, scene)?);
             if mat.alpha_mode() != ::gltf::material::AlphaMode::Opaque && !self.options.diffuse_materials {
                 m.alpha_texture = self.texture_alpha(info.texture(), &name, scene)?;
@@ -358,7 +372,7 @@ impl<'a> Loader<'a> {
         }
         if let Some(info) = mat.emissive_texture() {
             let k = key("emissiveTexture");
-            transforms.emission = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+            transforms.emission = texture_transform(info_transform(&info).as_ref(), info.tex_coord(), &k, self.path)?;
             m.emission_texture = Some(self.texture(info.texture(), TexKind::Srgb, &name, scene)?);
         }
         if !self.options.diffuse_materials {
@@ -367,7 +381,7 @@ impl<'a> Loader<'a> {
             m.roughness = unit("pbrMetallicRoughness.roughnessFactor", pbr.roughness_factor())?;
             if let Some(info) = pbr.metallic_roughness_texture() {
                 let k = key("pbrMetallicRoughness.metallicRoughnessTexture");
-                transforms.metallic_roughness = texture_transform(info.extension_value(TT), info.tex_coord(), &k, self.path)?;
+                transforms.metallic_roughness = texture_transform(info_transform(&info).as_ref(), info.tex_coord(), &k, self.path)?;
                 m.metallic_roughness_texture = Some(self.texture(info.texture(), TexKind::Linear, &name, scene)?);
             }
             if let Some(nt) = mat.normal_texture() {
