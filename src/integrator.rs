@@ -175,6 +175,14 @@ fn cosine_hemisphere(n: Vec3, u: (f32, f32)) -> Vec3 {
     (dx * t + dy * b + z * n).normalize_or_zero()
 }
 
+/// BSDF sample of the glTF BRDF → (world direction, f·cos/pdf, pdf); out of line (see `pbr_light`).
+#[inline(never)]
+fn pbr_sample(params: &PbrParams, t: Vec3, b: Vec3, n: Vec3, wo: Vec3, n_geo: Vec3, u: (f32, f32)) -> Option<(Vec3, [f32; 3], f32)> {
+    let bs = material::sample(params, wo, u)?;
+    let wi = (bs.wi.x * t + bs.wi.y * b + bs.wi.z * n).normalize_or_zero();
+    (n_geo.dot(wi) > 0.0).then_some((wi, bs.weight, bs.pdf))
+}
+
 fn add_scaled(acc: &mut [f32; 3], beta: [f32; 3], c: [f32; 3], w: f32) {
     for k in 0..3 {
         acc[k] += beta[k] * c[k] * w;
@@ -197,7 +205,9 @@ impl<'a> Integrator<'a> {
         &self.lights
     }
 
-    #[inline]
+    // Always inlined: it is on the hot path of `li` (an out-of-line call cost ~6 % on the
+    // Cornell box once the alpha code added a second caller).
+    #[inline(always)]
     fn surface(&self, ray: &Ray, hit: &Hit) -> Option<SurfaceHit> {
         let s = self.scene;
         let t = s.triangles.get(hit.triangle as usize)?;
@@ -221,6 +231,7 @@ impl<'a> Integrator<'a> {
         Some(SurfaceHit { p, p_error, n_geo, n_shade, n_front, front })
     }
 
+    #[inline(never)]
     /// Whether `ray` passes through the alpha-masked/blended surface it hits at `hit` (material
     /// `mat`, texture coordinates `uv`).
     fn alpha_passes(&self, mat: &Material, uv: Vec2, ray: &Ray, hit: &Hit) -> bool {
@@ -235,11 +246,29 @@ impl<'a> Integrator<'a> {
         }
     }
 
+    /// The continuation of `ray` when it passes through an alpha surface at `hit`, else None
+    /// (out of line: keeps the opaque path of `li` as compact as before).
+    #[inline(never)]
+    fn pass_through(&self, ray: &Ray, hit: &Hit, si: &SurfaceHit) -> Option<Ray> {
+        let mat = triangle_material(self.scene, hit.triangle);
+        if mat.has_alpha() && self.alpha_passes(&mat, triangle_uv(self.scene, hit.triangle, hit.u, hit.v), ray, hit) {
+            Some(Ray::new(offset_ray_origin(si.p, si.p_error, si.n_geo, ray.dir), ray.dir))
+        } else {
+            None
+        }
+    }
+
     /// Shadow-ray test honouring alpha (the any-hit query when no material has alpha).
+    #[inline]
     fn occluded(&self, ray: &Ray) -> bool {
         if !self.any_alpha {
             return self.accel.occluded(ray);
         }
+        self.occluded_alpha(ray)
+    }
+
+    #[inline(never)]
+    fn occluded_alpha(&self, ray: &Ray) -> bool {
         let mut r = *ray;
         for _ in 0..MAX_ALPHA_PASSES {
             let Some(hit) = self.accel.intersect(&r) else { return false };
@@ -261,7 +290,25 @@ impl<'a> Integrator<'a> {
         true
     }
 
+    /// Light-sample contribution f · Li · cos · w / pdf of the glTF BRDF (kept out of line so
+    /// that the diffuse-only loop of `li` stays as compact as before).
+    #[inline(never)]
+    fn pbr_light(&self, params: &PbrParams, t: Vec3, b: Vec3, n: Vec3, wo: Vec3, si: &SurfaceHit, ls: &crate::lights::LightSample) -> Option<[f32; 3]> {
+        let wi = Bsdf::to_local(t, b, n, ls.wi);
+        if !(si.n_geo.dot(ls.wi) > 0.0 && wi.z > 0.0 && ls.pdf > 0.0) {
+            return None;
+        }
+        let f = material::eval(params, wo, wi);
+        if f == [0.0; 3] || self.occluded(&ls.shadow_ray) {
+            return None;
+        }
+        let w = if ls.is_delta { 1.0 } else { power_heuristic(ls.pdf, material::pdf(params, wo, wi)) };
+        let s = wi.z * w / ls.pdf;
+        Some([f[0] * ls.li[0] * s, f[1] * ls.li[1] * s, f[2] * ls.li[2] * s])
+    }
+
     /// The glTF BRDF at a hit: textures applied, normal map perturbing the shading normal.
+    #[inline(never)]
     fn pbr_bsdf(&self, mat: &Material, tri: u32, uv: Vec2, si: &SurfaceHit, wo_world: Vec3) -> Bsdf {
         let scene = self.scene;
         let mut base_color = mat.base_color;
@@ -334,6 +381,9 @@ impl<'a> Integrator<'a> {
         let mut out = PathSample::miss([0.0; 3]);
         // Solid-angle density of the BSDF sample that produced `ray` (None for the camera ray).
         let mut prev_bsdf_pdf: Option<f32> = None;
+        // Where the current path segment started (the last scattering vertex): alpha
+        // pass-throughs move `ray.origin` on, but MIS densities are of the whole segment.
+        let mut segment_origin = ray.origin;
         let mut depth = 0u32;
         let mut passes = 0u32;
         // Distance travelled through alpha pass-throughs before the first opaque hit.
@@ -355,14 +405,13 @@ impl<'a> Integrator<'a> {
             };
             let Some(si) = self.surface(&ray, &hit) else { break };
             if self.any_alpha && passes < MAX_ALPHA_PASSES {
-                let mat = triangle_material(scene, hit.triangle);
-                if mat.has_alpha() && self.alpha_passes(&mat, triangle_uv(scene, hit.triangle, hit.u, hit.v), &ray, &hit) {
+                if let Some(next) = self.pass_through(&ray, &hit, &si) {
                     // Not there: continue the same ray (same depth, same MIS state).
                     passes += 1;
                     if depth == 0 {
                         pass_dist += hit.t * ray.dir.length();
                     }
-                    ray = Ray::new(offset_ray_origin(si.p, si.p_error, si.n_geo, ray.dir), ray.dir);
+                    ray = next;
                     continue;
                 }
             }
@@ -379,7 +428,7 @@ impl<'a> Integrator<'a> {
             let le = emitted(scene, &mat, uv, si.front);
             if le != [0.0; 3] {
                 let w = prev_bsdf_pdf.map_or(1.0, |pb| {
-                    power_heuristic(pb, self.lights.pdf_triangle(scene, hit.triangle, ray.origin, si.p, si.n_front))
+                    power_heuristic(pb, self.lights.pdf_triangle(scene, hit.triangle, segment_origin, si.p, si.n_front))
                 });
                 add_scaled(&mut l, beta, le, w);
             }
@@ -432,15 +481,9 @@ impl<'a> Integrator<'a> {
                         }
                     }
                     Bsdf::Pbr { params, t, b, n, wo } => {
-                        let wi = Bsdf::to_local(*t, *b, *n, ls.wi);
-                        if si.n_geo.dot(ls.wi) > 0.0 && wi.z > 0.0 && ls.pdf > 0.0 {
-                            let f = material::eval(params, *wo, wi);
-                            if f != [0.0; 3] && !self.occluded(&ls.shadow_ray) {
-                                let w = if ls.is_delta { 1.0 } else { power_heuristic(ls.pdf, material::pdf(params, *wo, wi)) };
-                                let s = wi.z * w / ls.pdf;
-                                for k in 0..3 {
-                                    l[k] += beta[k] * f[k] * ls.li[k] * s;
-                                }
+                        if let Some(c) = self.pbr_light(params, *t, *b, *n, *wo, &si, &ls) {
+                            for k in 0..3 {
+                                l[k] += beta[k] * c[k];
                             }
                         }
                     }
@@ -474,15 +517,11 @@ impl<'a> Integrator<'a> {
                     wi
                 }
                 Bsdf::Pbr { params, t, b, n, wo } => {
-                    let Some(bs) = material::sample(params, *wo, u_bsdf) else { break };
-                    let wi = (bs.wi.x * *t + bs.wi.y * *b + bs.wi.z * *n).normalize_or_zero();
-                    if !(si.n_geo.dot(wi) > 0.0) {
-                        break;
-                    }
+                    let Some((wi, weight, pdf)) = pbr_sample(params, *t, *b, *n, *wo, si.n_geo, u_bsdf) else { break };
                     for k in 0..3 {
-                        beta[k] *= bs.weight[k];
+                        beta[k] *= weight[k];
                     }
-                    prev_bsdf_pdf = Some(bs.pdf);
+                    prev_bsdf_pdf = Some(pdf);
                     wi
                 }
             };
@@ -490,6 +529,7 @@ impl<'a> Integrator<'a> {
                 break;
             }
             ray = Ray::new(offset_ray_origin(si.p, si.p_error, si.n_geo, wi), wi);
+            segment_origin = ray.origin;
 
             if depth >= self.settings.russian_roulette_depth {
                 let m = beta[0].max(beta[1]).max(beta[2]);

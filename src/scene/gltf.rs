@@ -9,13 +9,20 @@
 //!   component type the `gltf` crate converts, normalised integers included). Primitives
 //!   without NORMAL are flat-shaded (their vertices get the zero normal, see
 //!   [`Scene::shading_normal`]). Skins and morph targets are ignored (rest pose);
-//! - materials as diffuse: `baseColorFactor` (RGB; alpha ignored) × `baseColorTexture` (sRGB),
+//! - materials: the glTF 2.0 metallic-roughness model ([`crate::material`], Appendix B):
+//!   `baseColorFactor` (RGB; its alpha for MASK/BLEND) × `baseColorTexture` (sRGB; its alpha
+//!   channel kept as a separate linear texture when alphaMode is not OPAQUE),
+//!   `metallicFactor`/`roughnessFactor` × `metallicRoughnessTexture` (linear, B/G),
+//!   `normalTexture` (linear) + `scale`, `alphaMode` + `alphaCutoff`, `KHR_texture_transform`
+//!   (offset, rotation, scale) on every textureInfo and the normalTexture,
 //!   `emissiveFactor` × `KHR_materials_emissive_strength` × `emissiveTexture` (sRGB, as the
-//!   emitted radiance), `doubleSided`; metallic/roughness, normal and occlusion maps are not
-//!   used. Textures use TEXCOORD_0 and their sampler's wrap modes and magnification filter
-//!   (NEAREST → nearest, otherwise bilinear). Not applied: `KHR_texture_transform` (a file
-//!   that *requires* it is rejected, see below) and `texCoord` > 0 (TEXCOORD_0 is used). A primitive without a material gets the glTF
-//!   default material as diffuse grey 0.8, single-sided;
+//!   emitted radiance), `doubleSided`. `occlusionTexture` is ignored (the path tracer computes
+//!   occlusion). With [`GltfOptions::diffuse_materials`] (`materials = "diffuse"` in a scene
+//!   file) materials are diffuse base colour, opaque, as before. Textures use TEXCOORD_0 and
+//!   their sampler's wrap modes and magnification filter (NEAREST → nearest, otherwise
+//!   bilinear); a `texCoord` other than 0 is an error. A primitive without a material gets the
+//!   glTF default material (metallic 1, roughness 1, base colour 1; as diffuse: grey 0.8),
+//!   single-sided;
 //! - `KHR_lights_punctual`: point and spot intensities are in candela (lm/sr), directional in
 //!   lux (lm/m²), each times the light's `color`. Our convention (scene/mod.rs) is irradiance
 //!   I cosθ / r² with r in mm, so point/spot intensities are multiplied by `mm_per_unit²`
@@ -25,8 +32,8 @@
 //! - the first perspective camera in node order, as [`GltfCamera`] (the glTF camera looks down
 //!   its local −z with +y up, which is exactly our frame {C}).
 //!
-//! Files whose `extensionsRequired` lists anything but `KHR_lights_punctual` and
-//! `KHR_materials_emissive_strength` (e.g. `KHR_draco_mesh_compression`,
+//! Files whose `extensionsRequired` lists anything but `KHR_lights_punctual`,
+//! `KHR_materials_emissive_strength` and `KHR_texture_transform` (e.g. `KHR_draco_mesh_compression`,
 //! `EXT_meshopt_compression`, `KHR_texture_basisu`, `KHR_mesh_quantization`) are rejected with
 //! an error naming the extension and the file.
 //!

@@ -3,6 +3,7 @@
 Python module, Khronos glTF Blender I/O):
 
     /work/venvs/bpy/bin/python tests/data/make_blender_pbr.py      # (pip install bpy; Python 3.11)
+    # with validation: (cd /tmp/v && npm install gltf-validator) && NODE_PATH=/tmp/v/node_modules <same>
 
 Four 0.8 m square panels in front of an emissive backdrop, seen by a camera (yfov 40 deg):
   MetalRough  base colour (0.9, 0.6, 0.3), metallicRoughnessTexture 4 x 4 (G = roughness
@@ -145,3 +146,8 @@ scene.camera = ob
 bpy.ops.export_scene.gltf(filepath=OUT, export_format="GLB", export_cameras=True, export_lights=True,
                           export_import_convert_lighting_mode="RAW", export_yup=True, export_apply=False)
 print("wrote", OUT, os.path.getsize(OUT), "bytes")
+
+# Optional: the Khronos glTF-Validator (npm install gltf-validator; NODE_PATH=.../node_modules).
+if os.environ.get("NODE_PATH"):
+    import subprocess
+    subprocess.run(["node", os.path.join(HERE, "validate_gltf.js"), OUT], check=False)
