@@ -328,7 +328,15 @@ pub fn export_scene(scene: &Scene, camera: &PupilCamera, max_depth: u32, spp: u3
         if m.shading != Shading::Diffuse || m.has_alpha() || m.transforms != TextureTransforms::default() {
             return Err(Error::invalid(
                 format!("materials[{mi}] (`{}`)", m.name),
-                format!("{:?}{}", m.shading, if m.has_alpha() { " with alpha" } else { "" }),
+                [
+                    (m.shading != Shading::Diffuse).then_some("glTF metallic-roughness BRDF"),
+                    m.has_alpha().then_some("alpha MASK/BLEND"),
+                    (m.transforms != TextureTransforms::default()).then_some("KHR_texture_transform"),
+                ]
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+                .join(" + "),
                 "the Mitsuba export represents diffuse opaque materials only (no exact Mitsuba equivalent of the glTF metallic-roughness BRDF, alpha or KHR_texture_transform); load glTF geometry with `materials = \"diffuse\"` to cross-check it",
             ));
         }

@@ -22,6 +22,10 @@ echo "== Mitsuba 3 reference: pupil-sensor self-test =="
 "$PY" reference/test_pupil_sensor.py
 "$PY" reference/test_crosscheck.py
 "$PY" reference/test_envmap_orientation.py
+"$PY" reference/crosscheck_envmap.py
+if "$PY" reference/crosscheck_envmap.py --wrong-rotation > target/envmap_wrong_rotation.log 2>&1; then
+    echo "crosscheck_envmap.py did not detect a wrong map rotation"; exit 1
+fi
 
 echo "== Mitsuba 3 cross-check scenes =="
 # (the cross-check scenes are listed in reference/crosscheck_scenes.txt)
