@@ -20,6 +20,8 @@
 //!   "film": {"width": W, "height": H},
 //!   "integrator": {"max_depth_tiltlens": N, "mitsuba_max_depth": N + 1, "spp": S},
 //!   "environment": [r, g, b],                          // constant radiance of escaping rays
+//!   "environment_map": null | {"file", "width", "height", "rotation_deg", "source"},
+//!                      // equirectangular radiance (replaces "environment"), Mitsuba `envmap` axes
 //!   "textures": [{"file", "width", "height", "wrap_s", "wrap_t", "filter", "name"}],
 //!   "shapes": [{"ply", "material", "triangles", "vertices", "has_normals", "has_uvs",
 //!               "two_sided",
@@ -66,7 +68,7 @@
 
 use crate::camera::{PupilCamera, Radiometry};
 use crate::error::{Error, Result};
-use crate::scene::{Light, Scene, Texture};
+use crate::scene::{Light, Scene, Shading, Texture, TextureTransforms};
 use glam::{DMat4, DVec3};
 use serde_json::{json, Value};
 use std::io::Write;
@@ -321,6 +323,23 @@ pub fn export_scene(scene: &Scene, camera: &PupilCamera, max_depth: u32, spp: u3
         if nt == 0 {
             continue;
         }
+        // Export only what Mitsuba represents exactly: its `principled` BSDF is not the glTF
+        // Appendix B BRDF, and alpha/texture transforms would need plugins of their own.
+        if m.shading != Shading::Diffuse || m.has_alpha() || m.transforms != TextureTransforms::default() {
+            return Err(Error::invalid(
+                format!("materials[{mi}] (`{}`)", m.name),
+                [
+                    (m.shading != Shading::Diffuse).then_some("glTF metallic-roughness BRDF"),
+                    m.has_alpha().then_some("alpha MASK/BLEND"),
+                    (m.transforms != TextureTransforms::default()).then_some("KHR_texture_transform"),
+                ]
+                .into_iter()
+                .flatten()
+                .collect::<Vec<_>>()
+                .join(" + "),
+                "the Mitsuba export represents diffuse opaque materials only (no exact Mitsuba equivalent of the glTF metallic-roughness BRDF, alpha or KHR_texture_transform); load glTF geometry with `materials = \"diffuse\"` to cross-check it",
+            ));
+        }
         let file = format!("meshes/mesh_{mi:03}.ply");
         write_atomic(&dir.join(&file), &bytes)?;
         let mut s = json!({
@@ -348,8 +367,22 @@ pub fn export_scene(scene: &Scene, camera: &PupilCamera, max_depth: u32, spp: u3
             Light::Directional { direction, irradiance } => json!({"type": "directional", "direction": v3(*direction), "irradiance": irradiance}),
         })
         .collect();
+    // The environment map: its texels (intensity applied) as a float32 EXR and its rotation about
+    // +y; crate::envmap's orientation is Mitsuba's `envmap` convention (checked by
+    // reference/test_envmap_orientation.py). Mitsuba interpolates the map bilinearly where
+    // tiltlens looks up the nearest texel: equal for maps smooth at texel scale.
+    let environment_map = match &scene.environment_map {
+        Some(m) => {
+            let file = "textures/environment.exr";
+            let chans: Vec<Vec<f32>> = (0..3).map(|k| m.texels.iter().map(|t| t[k]).collect()).collect();
+            crate::output::write_exr_channels(&dir.join(file), m.width, m.height, &[("R", &chans[0]), ("G", &chans[1]), ("B", &chans[2])])?;
+            json!({"file": file, "width": m.width, "height": m.height, "rotation_deg": m.rotation_deg, "source": m.source})
+        }
+        None => Value::Null,
+    };
     let doc = json!({
         "format": FORMAT,
+        "environment_map": environment_map,
         "units": "mm",
         "film": {"width": camera.grid.width_px, "height": camera.grid.height_px},
         "integrator": {"max_depth_tiltlens": max_depth, "mitsuba_max_depth": max_depth + 1, "spp": spp},

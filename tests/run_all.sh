@@ -26,4 +26,11 @@ echo "== Mitsuba 3 cross-check =="
 # Self-tests, then every line of reference/crosscheck_scenes.txt (a missing list fails); the
 # figures of this run go to target/crosscheck-results.json.
 bash reference/run_crosscheck.sh "$PY" "$PWD/target/crosscheck-results.json"
+
+echo "== Mitsuba 3 environment-map cross-check (orientation, rotation; a wrong rotation must fail) =="
+"$PY" reference/test_envmap_orientation.py
+"$PY" reference/crosscheck_envmap.py
+if "$PY" reference/crosscheck_envmap.py --wrong-rotation > target/envmap_wrong_rotation.log 2>&1; then
+    echo "crosscheck_envmap.py did not detect a wrong map rotation"; exit 1
+fi
 echo "== all tests passed =="

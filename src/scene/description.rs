@@ -15,6 +15,7 @@
 //!                                # file are multiplied by scale² (see scene::LoadTransform).
 //! translate_mm = [0, 0, -1000]   # placement after the unit scale: p' = T · R · (scale · p)
 //! rotate_deg = [0, 0, 0]         # XYZ Euler angles: R = Rz(z) · Ry(y) · Rx(x) (x applied first)
+//! materials = "gltf"             # glTF only: "gltf" (metallic-roughness BRDF, default) | "diffuse"
 //!
 //! [[quad]]                       # an inline rectangle (two triangles)
 //! center_mm = [0, 0, -1000]
@@ -45,6 +46,9 @@
 //!
 //! [environment]
 //! radiance = [0, 0, 0]           # constant radiance of rays leaving the scene (default black)
+//! # map = "sky.hdr"              # or an equirectangular .hdr / .exr map (crate::envmap) with
+//! # rotation_deg = 0.0           #   its turn about +y and a radiance scale
+//! # intensity = 1.0
 //!
 //! [camera]
 //! radiometry = "irradiance"      # or "radiance" (camera.rs)
@@ -117,7 +121,7 @@
 //! A scene file without `[camera]` uses the first perspective camera of its glTF geometry as a
 //! pinhole (see [`load_model_as_scene`]).
 
-use super::gltf::{load_gltf, GltfCamera, GLTF_MM_PER_UNIT};
+use super::gltf::{load_gltf, load_gltf_with, GltfCamera, GltfOptions, GLTF_MM_PER_UNIT};
 use super::obj::load_obj;
 use super::photometry::{ev100_from_settings, Exposure};
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
@@ -320,6 +324,15 @@ struct GeometryToml {
     scale: Option<f64>,
     translate_mm: Option<[f64; 3]>,
     rotate_deg: Option<[f64; 3]>,
+    materials: Option<GeometryMaterials>,
+}
+
+/// `[[geometry]] materials`: how glTF materials are modelled.
+#[derive(Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum GeometryMaterials {
+    Gltf,
+    Diffuse,
 }
 
 #[derive(Deserialize)]
@@ -368,6 +381,10 @@ struct LightToml {
 struct EnvironmentToml {
     #[serde(default)]
     radiance: [f64; 3],
+    /// Equirectangular HDR map (.hdr / .exr), relative to the scene file (crate::envmap).
+    map: Option<PathBuf>,
+    rotation_deg: Option<f64>,
+    intensity: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -573,6 +590,7 @@ pub fn load_scene_text(text: &str, path: &Path) -> Result<LoadedScene> {
     }
     if let Some(env) = &desc.environment {
         scene.environment = ctx.color("environment.radiance", env.radiance)?;
+        load_environment_map(&ctx, &dir, env, &mut scene)?;
     }
     scene.validate().map_err(|e| ctx.wrap("scene", e))?;
 
@@ -608,6 +626,30 @@ fn resolve_exposure(ctx: &Ctx, e: &ExposureToml, lens: &PupilLens) -> Result<Exp
             Ok(Exposure { ev100: ctx.finite("camera.exposure (EV100 from iso, shutter_s, f-number)", ev100)?, iso: Some(iso), shutter_s: Some(t), f_number: Some(n), apply_to_exr })
         }
     }
+}
+
+/// `[environment] map / rotation_deg / intensity`: load the map (errors name the file and key).
+fn load_environment_map(ctx: &Ctx, dir: &Path, env: &EnvironmentToml, scene: &mut Scene) -> Result<()> {
+    let Some(map) = &env.map else {
+        for (k, v) in [("rotation_deg", env.rotation_deg), ("intensity", env.intensity)] {
+            if v.is_some() {
+                return Err(ctx.bad(&format!("environment.{k}"), v.unwrap_or(0.0), "only applies with environment.map"));
+            }
+        }
+        return Ok(());
+    };
+    if env.radiance != [0.0; 3] {
+        return Err(ctx.bad("environment.radiance", format!("{:?}", env.radiance), "give either `radiance` or `map`, not both"));
+    }
+    let rotation = ctx.finite("environment.rotation_deg", env.rotation_deg.unwrap_or(0.0))?;
+    let intensity = ctx.finite("environment.intensity", env.intensity.unwrap_or(1.0))?;
+    if intensity < 0.0 {
+        return Err(ctx.bad("environment.intensity", intensity, "must be ≥ 0"));
+    }
+    let key = format!("environment.map in {}", ctx.file.display());
+    let m = crate::envmap::EnvMap::load(&dir.join(map), &key, intensity as f32, rotation as f32)?;
+    scene.environment_map = Some(std::sync::Arc::new(m));
+    Ok(())
 }
 
 fn validate_render(ctx: &Ctx, r: &RenderSettings) -> Result<()> {
@@ -651,8 +693,12 @@ fn load_geometry(ctx: &Ctx, dir: &Path, i: usize, g: &GeometryToml, scene: &mut 
     let placement_mm = DMat4::from_translation(t) * DMat4::from_mat3(euler_xyz_deg(r));
     let transform = LoadTransform { mm_per_unit, placement_mm };
     if is_gltf {
-        Ok(load_gltf(&file, &transform, scene)?.camera)
+        let options = GltfOptions { diffuse_materials: g.materials == Some(GeometryMaterials::Diffuse) };
+        Ok(load_gltf_with(&file, &transform, options, scene)?.camera)
     } else {
+        if g.materials.is_some() {
+            return Err(ctx.bad(&key("materials"), "set", "applies to glTF files only (OBJ materials are diffuse)"));
+        }
         load_obj(&file, &transform, scene)?;
         Ok(None)
     }
@@ -710,6 +756,7 @@ fn add_quad(ctx: &Ctx, dir: &Path, i: usize, q: &QuadToml, scene: &mut Scene) ->
         emission,
         emission_texture: None,
         two_sided: q.two_sided.unwrap_or(true),
+        ..Material::default()
     });
     let (hx, hy) = (x * (0.5 * w), y * (0.5 * h));
     // Top-left, top-right, bottom-right, bottom-left with uv (0,0), (1,0), (1,1), (0,1).
