@@ -59,7 +59,7 @@ def main():
         if lang == "python":
             py = a.python
             if re.search(r"^\s*import .*\btiltlens\b|^\s*from tiltlens\b", body, re.M):
-                if not a.package_python:
+                if not a.package_python and not a.list:
                     print(f"readme: FAILED {where}: the block imports tiltlens; give --package-python")
                     failed += 1
                     continue
