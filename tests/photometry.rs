@@ -424,6 +424,9 @@ fn floor_probe(dir: &Path, name: &str, x_m: f64, spp: u32) -> LoadedScene {
         r#"
 [[geometry]]
 file = "{glb}"
+# Lambertian floor: the closed forms below are for a diffuse surface (the glTF BRDF's specular
+# lobe is tested in tests/materials.rs), and the Mitsuba export takes diffuse materials only.
+materials = "diffuse"
 [camera]
 radiometry = "radiance"
 [camera.lens]

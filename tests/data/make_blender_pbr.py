@@ -12,7 +12,8 @@ Four 0.8 m square panels in front of an emissive backdrop, seen by a camera (yfo
   Masked      base-colour RGBA 2 x 2 checker, alpha 0/1 -> Math:Round -> MASK (cutoff 0.5),
               nearest filter, a Mapping node (scale 2, 2) -> KHR_texture_transform;
   Blended     base colour (0.2, 0.4, 0.9), alpha 0.5, render method BLENDED -> BLEND.
-Backdrop: emission (0.2, 0.9, 0.2) strength 1, 1 m behind the panels; sun of 3 lux (RAW).
+Backdrop: emission (0.2, 0.9, 0.2) strength 1, 1 m behind the panels; sun of 3 W/m² (exported in Blender's Standard lighting mode: 3 × 683 lux, which tiltlens
+converts back to 3 W/m²).
 Blender is Z-up; the exporter writes (x, y, z)_blender as (x, z, -y)_gltf.
 """
 import math
@@ -144,7 +145,7 @@ scene.collection.objects.link(ob)
 scene.camera = ob
 
 bpy.ops.export_scene.gltf(filepath=OUT, export_format="GLB", export_cameras=True, export_lights=True,
-                          export_import_convert_lighting_mode="RAW", export_yup=True, export_apply=False)
+                          export_import_convert_lighting_mode="SPEC", export_yup=True, export_apply=False)
 print("wrote", OUT, os.path.getsize(OUT), "bytes")
 
 # Optional: the Khronos glTF-Validator (npm install gltf-validator; NODE_PATH=.../node_modules).
