@@ -59,5 +59,6 @@ pub mod integrator;
 pub mod pipeline;
 pub mod dataset;
 pub mod fingerprint;
+pub mod fft;
 pub mod sweep;
 pub mod limits;

@@ -38,36 +38,13 @@ impl C64 {
     }
 }
 
-/// In-place radix-2 FFT (length a power of two); `inverse` uses e^{+i…} and does not scale.
+/// In-place radix-2 FFT (length a power of two, [`crate::fft`]); `inverse` uses e^{+i…} and
+/// does not scale.
 fn fft(buf: &mut [C64], inverse: bool) {
-    let n = buf.len();
-    debug_assert!(n.is_power_of_two());
-    let mut j = 0;
-    for i in 1..n {
-        let mut bit = n >> 1;
-        while j & bit != 0 {
-            j ^= bit;
-            bit >>= 1;
-        }
-        j |= bit;
-        if i < j {
-            buf.swap(i, j);
-        }
-    }
-    let sign = if inverse { 1.0 } else { -1.0 };
-    let mut len = 2;
-    while len <= n {
-        let step = sign * 2.0 * std::f64::consts::PI / len as f64;
-        for start in (0..n).step_by(len) {
-            for k in 0..len / 2 {
-                let tw = C64::cis(step * k as f64);
-                let a = buf[start + k];
-                let b = buf[start + k + len / 2].mul(tw);
-                buf[start + k] = C64 { re: a.re + b.re, im: a.im + b.im };
-                buf[start + k + len / 2] = C64 { re: a.re - b.re, im: a.im - b.im };
-            }
-        }
-        len <<= 1;
+    let (mut re, mut im): (Vec<f64>, Vec<f64>) = buf.iter().map(|c| (c.re, c.im)).unzip();
+    crate::fft::fft_in_place(&mut re, &mut im, if inverse { 1.0 } else { -1.0 });
+    for (c, (r, i)) in buf.iter_mut().zip(re.into_iter().zip(im)) {
+        *c = C64 { re: r, im: i };
     }
 }
 
