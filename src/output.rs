@@ -298,6 +298,16 @@ impl ExrChannels {
     }
 }
 
+/// The size and channel names of an EXR from its header alone (no pixel is decoded): what a
+/// resumed sweep needs to know whether a file that exists is one of its images. Complete files
+/// are guaranteed by the atomic writes, so the header is enough.
+pub fn read_exr_header(path: &Path) -> Result<(u32, u32, Vec<String>)> {
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| Error::parse(path, format!("not a readable EXR: {e}")))?;
+    let h = meta.headers.first().ok_or_else(|| Error::parse(path, "the EXR has no layer"))?;
+    let names = h.channels.list.iter().map(|c| c.name.to_string()).collect();
+    Ok((h.layer_size.0 as u32, h.layer_size.1 as u32, names))
+}
+
 /// Read every channel of an EXR.
 pub fn read_exr_channels(path: &Path) -> Result<ExrChannels> {
     use exr::prelude::traits::*;

@@ -803,22 +803,22 @@ fn on_disk(present: bool, right_size: bool, sidecar: Option<&SidecarInfo>, want:
     }
 }
 
-/// The size of an EXR that reads back.
+/// The size of an EXR image (R, G, B) on disk, from its header.
 fn exr_size(path: &Path) -> Option<(u32, u32)> {
     if !path.is_file() {
         return None;
     }
-    read_exr_layers(path).ok().map(|l| (l.rgb.width, l.rgb.height))
+    let (w, h, names) = crate::output::read_exr_header(path).ok()?;
+    ["R", "G", "B"].iter().all(|c| names.iter().any(|n| n == c)).then_some((w, h))
 }
 
+/// The size of a ground-truth EXR (both channels present) on disk, from its header.
 fn gt_size(path: &Path) -> Option<(u32, u32)> {
     if !path.is_file() {
         return None;
     }
-    dataset::read_exr_channels(path)
-        .ok()
-        .filter(|c| c.get(dataset::GT_COC_CHANNEL).is_some() && c.get(dataset::GT_DEPTH_CHANNEL).is_some())
-        .map(|c| (c.width, c.height))
+    let (w, h, names) = crate::output::read_exr_header(path).ok()?;
+    [dataset::GT_COC_CHANNEL, dataset::GT_DEPTH_CHANNEL].iter().all(|c| names.iter().any(|n| n == c)).then_some((w, h))
 }
 
 fn image_state(plan: &SweepPlan, size: Option<(u32, u32)>, sidecar: &Path, cam: &CameraDesc, rendered: bool) -> OnDisk {

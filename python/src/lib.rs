@@ -561,17 +561,16 @@ fn fuse<'py>(
     let resampler = f::parse_resampler(resampler).map_err(err)?;
     let fused = py
         .detach(move || -> tiltlens::Result<_> {
-            let clamp = |img: &mut Image| img.data.iter_mut().flat_map(|p| p.iter_mut()).for_each(|c| *c = c.max(0.0));
+            // As `tiltlens fuse`: register clamps its frames at 0, the fused image is clamped too.
             let mut fused = match &homographies {
                 Some(hs) => {
                     let hs: Vec<glam::DMat3> = hs.iter().map(tiltlens::dataset::mat3_from_rows).collect();
-                    let (mut reg, cov) = tiltlens::fusion::register(&frames, &hs, width, height, resampler)?;
-                    reg.iter_mut().for_each(clamp);
+                    let (reg, cov) = tiltlens::fusion::register(&frames, &hs, width, height, resampler)?;
                     tiltlens::fusion::fuse(&reg, Some(&cov), measure, method)?
                 }
                 None => tiltlens::fusion::fuse(&frames, None, measure, method)?,
             };
-            clamp(&mut fused.image);
+            tiltlens::fusion::clamp_non_negative(&mut fused.image);
             Ok(fused)
         })
         .map_err(err)?;

@@ -72,40 +72,30 @@ def _dumps(value: Any, what: str, toml: bool = False) -> str:
         raise SceneError(f"{what}: {e}") from None
 
 
-def _none_path(v: Any, path: str = "") -> str | None:
-    """The key path of the first None in v ("" for v itself), or None if there is none."""
-    if v is None:
-        return path
-    if isinstance(v, Mapping):
-        for k, x in v.items():
-            p = _none_path(x, f"{path}.{k}" if path else str(k))
-            if p is not None:
-                return p
-    if isinstance(v, (list, tuple)):
-        for i, x in enumerate(v):
-            p = _none_path(x, f"{path}[{i}]")
-            if p is not None:
-                return p
-    return None
-
-
-def _non_finite_path(v: Any, path: str = "") -> str | None:
-    """The key path (`camera.sensor.width_px`, `points_mm[0][2]`) of the first NaN/inf in v."""
+def _first_path(v: Any, bad: Callable[[Any], bool], path: str = "") -> str | None:
+    """The key path (`camera.sensor.width_px`, `points_mm[0][2]`; "" for v itself) of the first
+    leaf of v for which `bad` is true, or None if there is none."""
     if isinstance(v, np.ndarray):
         v = v.tolist()
-    if isinstance(v, (float, np.floating)):
-        return None if np.isfinite(v) else path
-    if isinstance(v, Mapping):
-        for k, x in v.items():
-            p = _non_finite_path(x, f"{path}.{k}" if path else str(k))
-            if p is not None:
-                return p
-    if isinstance(v, (list, tuple)):
-        for i, x in enumerate(v):
-            p = _non_finite_path(x, f"{path}[{i}]")
-            if p is not None:
-                return p
+    if bad(v):
+        return path
+    items = v.items() if isinstance(v, Mapping) else enumerate(v) if isinstance(v, (list, tuple)) else ()
+    for k, x in items:
+        sub = (f"{path}.{k}" if path else str(k)) if isinstance(v, Mapping) else f"{path}[{k}]"
+        p = _first_path(x, bad, sub)
+        if p is not None:
+            return p
     return None
+
+
+def _none_path(v: Any) -> str | None:
+    """The key path of the first None in v."""
+    return _first_path(v, lambda x: x is None)
+
+
+def _non_finite_path(v: Any) -> str | None:
+    """The key path of the first NaN/inf in v."""
+    return _first_path(v, lambda x: isinstance(x, (float, np.floating)) and not np.isfinite(x))
 
 
 @dataclass

@@ -185,8 +185,15 @@ fn fill_uncovered(frames: &[Image], cov_of: &(dyn Fn(usize, usize) -> f32 + Sync
         .collect()
 }
 
+/// Clamp negative values to 0: what [`register`] does to its frames, and what callers fusing
+/// light (radiance, irradiance) do to a pyramid blend, which undershoots at bright edges on black.
+/// [`fuse`] itself stays linear (a one-level pyramid is exactly the argmax, for signed data too).
+pub fn clamp_non_negative(img: &mut Image) {
+    img.data.par_iter_mut().for_each(|p| *p = p.map(|c| c.max(0.0)));
+}
+
 /// Register a stack: warp frame k with `dst_from_src[k]` into a `out_w` x `out_h` reference
-/// grid. Returns the warped frames and their coverage maps, ready for [`fuse`].
+/// grid, clamped at 0. Returns the warped frames and their coverage maps, ready for [`fuse`].
 pub fn register(
     frames: &[Image],
     dst_from_src: &[DMat3],
@@ -204,7 +211,10 @@ pub fn register(
     let mut imgs = Vec::with_capacity(frames.len());
     let mut covs = Vec::with_capacity(frames.len());
     for (f, h) in frames.iter().zip(dst_from_src) {
-        let (i, c) = warp_homography(f, *h, out_w, out_h, resampler)?;
+        let (mut i, c) = warp_homography(f, *h, out_w, out_h, resampler)?;
+        // Lanczos-3 and bicubic ring with negative lobes at hard edges; light is never
+        // negative, so everything downstream sees only physical values.
+        clamp_non_negative(&mut i);
         imgs.push(i);
         covs.push(c);
     }

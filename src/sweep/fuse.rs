@@ -230,15 +230,6 @@ fn region_mean(map: &[f32], w: u32, h: u32, mask: &[bool]) -> Result<Option<f64>
     Ok(Some(mean_in_region(map, w, h, Region::Mask(mask))?))
 }
 
-/// Clamp negative values (resampling and blending undershoot) to 0.
-fn clamp_non_negative(img: &mut Image) {
-    for p in img.data.iter_mut() {
-        for c in p.iter_mut() {
-            *c = c.max(0.0);
-        }
-    }
-}
-
 /// The index map's legend: rows of (colour swatch, "frame value") entries under the map, white
 /// text on black, as many entries per row as fit in `width`. Returns (height, pixels).
 fn legend_strip(width: u32, entries: &[([u8; 3], String)]) -> (u32, Vec<[u8; 3]>) {
@@ -300,13 +291,8 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         }
     };
     say(format!("read {} frames of {w}x{h} px; registering onto the reference", frames.len()));
-    let (mut reg, cov) = register(&frames, &hs, w, h, opts.resampler)?;
+    let (reg, cov) = register(&frames, &hs, w, h, opts.resampler)?;
     drop(frames);
-    // Lanczos-3 (and bicubic) ring at hard edges with negative lobes; light is never negative,
-    // so registered frames are clamped at 0 (everything downstream sees only physical values).
-    for img in reg.iter_mut() {
-        clamp_non_negative(img);
-    }
 
     let out_dir = out.map(Path::to_path_buf).unwrap_or_else(|| dir.join("fused"));
     std::fs::create_dir_all(&out_dir).map_err(|e| Error::io(&out_dir, e))?;
@@ -332,8 +318,7 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         let name = method_name(*method);
         say(format!("focus measure + {name} fusion"));
         let mut fused = fuse(&reg, Some(&cov), opts.measure, *method)?;
-        // The pyramid blend can undershoot at bright edges on black, as the resampler can.
-        clamp_non_negative(&mut fused.image);
+        crate::fusion::clamp_non_negative(&mut fused.image);
         let exr = out_dir.join(format!("omnifocus_{name}.exr"));
         let png = out_dir.join(format!("omnifocus_{name}.png"));
         write_exr_image(&exr, &fused.image)?;
