@@ -28,6 +28,10 @@ pub(crate) const COC_MISS: f32 = -1.0;
 /// Ground-truth EXR channel names.
 pub(crate) const GT_DEPTH_CHANNEL: &str = "Z";
 pub(crate) const GT_COC_CHANNEL: &str = "coc_px";
+/// The traced ground truth's blur channels (`model = "traced"`, crate::sweep::traced_truth):
+/// the traced spot's whole extent and its RMS radius (pixels).
+pub(crate) const GT_COC_TRACED_CHANNEL: &str = "coc_traced_px";
+pub(crate) const GT_RMS_TRACED_CHANNEL: &str = "rms_traced_px";
 
 /// The whole manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -235,6 +239,28 @@ pub struct HomographyEntry {
     pub to_reference_px: [[f64; 3]; 3],
     /// Exact for every depth (else exact only on `registration.registration_plane`).
     pub exact: bool,
+    /// `model = "traced"` frames only: the map above is a least-squares fit to traced chief-ray
+    /// points of the registration plane (crate::sweep::traced_truth), this is its fit; absent
+    /// for the pupil model (an additive field: older manifests and readers are unaffected).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub traced_fit: Option<TracedHomographyFit>,
+}
+
+/// How well a homography describes a traced frame's map onto the reference.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TracedHomographyFit {
+    /// Correspondences fitted (reference-image positions whose real chief rays reach the plane).
+    pub points: usize,
+    /// Distance (reference pixels) between the fitted map of a traced frame point and the
+    /// reference point it corresponds to: RMS and largest (the distortion change no homography
+    /// models).
+    pub rms_residual_px: f64,
+    pub max_residual_px: f64,
+    /// Largest distance (reference pixels) between the fitted map and the pupil model's at the
+    /// same frame points.
+    pub max_difference_from_pupil_model_px: f64,
+    /// The pupil model's homography (row-major, {I} mm) for comparison.
+    pub pupil_model_to_reference_mm: [[f64; 3]; 3],
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

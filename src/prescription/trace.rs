@@ -245,10 +245,19 @@ impl Tracer {
     /// nearest the vertex plane, t = f / (g + sign(g) √(g² − c f))); Snell's law goes from the
     /// medium behind each surface into the one in front of it; an ideal surface adds back what
     /// the forward transfer subtracts (`l/n = l'/n' + x/f`), its exact inverse.
+    #[inline]
     pub fn trace_local_reverse(&self, ray: Ray, clip: Clipping) -> Option<Ray> {
+        self.trace_local_reverse_to(ray, 0, clip)
+    }
+
+    /// As [`trace_local_reverse`](Self::trace_local_reverse), but only through the surfaces from
+    /// the last down to `first` (inclusive): with `first` = the stop index the ray leaving the
+    /// stop, its origin the stop hit (image-side chief-ray aiming, crate::sweep::traced_truth).
+    #[inline]
+    pub fn trace_local_reverse_to(&self, ray: Ray, first: usize, clip: Clipping) -> Option<Ray> {
         let mut o = ray.origin;
         let mut d = ray.direction;
-        for i in (0..self.prescription.surfaces.len()).rev() {
+        for i in (first..self.prescription.surfaces.len()).rev() {
             let s = &self.prescription.surfaces[i];
             let zi = self.z_mm[i];
             if !(d.z < 0.0) {

@@ -11,6 +11,10 @@
 //! Values are in pixels. Misses get depth [`crate::dataset::DEPTH_MISS`] (+∞, as the frames' Z)
 //! and CoC [`crate::dataset::COC_MISS`] (−1); a
 //! blur larger than the sensor diagonal (a cone nearly parallel to the sensor) is capped there.
+//!
+//! Frames with `[camera.optics] model = "traced"` get the real lens's ground truth instead
+//! ([`crate::sweep::traced_truth`]): depth along the real chief ray and the traced spot
+//! (`coc_traced_px`, `rms_traced_px`, in [`GroundTruth::traced`]).
 
 use crate::accel::{Accel, Ray};
 use crate::dataset::{COC_MISS, DEPTH_MISS};
@@ -31,8 +35,19 @@ pub struct GroundTruth {
     pub height: u32,
     /// Depth (mm) along the chief ray to the first hit, or the miss value.
     pub depth_mm: Vec<f32>,
-    /// Blur-ellipse major-axis diameter (pixels), or the miss value.
+    /// Blur-ellipse major-axis diameter (pixels), or the miss value; for a traced frame the
+    /// traced spot's extent (`coc_traced_px`).
     pub coc_px: Vec<f32>,
+    /// `model = "traced"`: the traced spot's RMS radius (pixels) and what the traced ground
+    /// truth did; `None` for the pupil model.
+    pub traced: Option<TracedGroundTruth>,
+}
+
+/// The layers only a traced frame's ground truth has.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TracedGroundTruth {
+    pub rms_px: Vec<f32>,
+    pub info: super::traced_truth::TracedGroundTruthInfo,
 }
 
 /// The blur (major-axis diameter in mm on the sensor) of a point X (homogeneous conjugate
@@ -81,6 +96,10 @@ pub fn exit_pupil_rim(desc: &CameraDesc, pose: &LensPose) -> Vec<DVec3> {
 
 /// Compute the ground truth of a camera pose against a scene's BVH.
 pub fn ground_truth(desc: &CameraDesc, accel: &Accel) -> Result<GroundTruth> {
+    if let Some(lens) = super::traced_truth::TracedLens::new(desc)? {
+        let (depth_mm, coc_px, rms_px, info) = super::traced_truth::traced_layers(&lens, accel);
+        return Ok(GroundTruth { width: desc.grid.width_px, height: desc.grid.height_px, depth_mm, coc_px, traced: Some(TracedGroundTruth { rms_px, info }) });
+    }
     let pose = LensPose { rotation: desc.lens_pose.rotation("camera.lens.rotation")? };
     let sensor = SensorPose::new(desc.sensor_distance_mm, desc.sensor_pose.rotation("camera.sensor.rotation")?)?;
     let grid = desc.grid;
@@ -111,7 +130,7 @@ pub fn ground_truth(desc: &CameraDesc, accel: &Accel) -> Result<GroundTruth> {
             crow[col] = (blur_diameter_mm(xp, &rim, &sensor, cap_mm) / grid.pixel_pitch_mm) as f32;
         }
     });
-    Ok(GroundTruth { width: grid.width_px, height: grid.height_px, depth_mm: depth, coc_px: coc })
+    Ok(GroundTruth { width: grid.width_px, height: grid.height_px, depth_mm: depth, coc_px: coc, traced: None })
 }
 
 // ---------------------------------------------------------------------------------------------

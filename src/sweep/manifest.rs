@@ -109,7 +109,7 @@ pub fn build_manifest(plan: &SweepPlan, out_dir: &Path) -> Result<Manifest> {
         },
         frames,
         reference_pinhole: pinhole,
-        ground_truth: gt_on.then(ground_truth_info),
+        ground_truth: gt_on.then(|| if super::traced_truth::is_traced(&plan.base) { traced_ground_truth_info() } else { ground_truth_info() }),
         contact_sheet: None,
         complete,
     })
@@ -141,6 +141,7 @@ fn frame_entry(plan: &SweepPlan, out_dir: &Path, k: usize, p: glam::DMat3) -> Fr
             to_reference_mm: hom.rows(),
             to_reference_px: dataset::rows_from_mat3(&hom.in_pixels(p)),
             exact: hom.depth_independent,
+            traced_fit: plan.traced_fits[k],
         },
         psf_blur,
     }
@@ -150,6 +151,16 @@ fn frame_entry(plan: &SweepPlan, out_dir: &Path, k: usize, p: glam::DMat3) -> Fr
 fn read_psf_blur(path: &Path) -> Option<dataset::PsfBlurTable> {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()?;
     serde_json::from_value(v.get("psf_blur")?.clone()).ok()
+}
+
+/// What a traced sweep's ground-truth images hold (crate::sweep::traced_truth).
+fn traced_ground_truth_info() -> dataset::GroundTruthInfo {
+    dataset::GroundTruthInfo {
+        channels: vec![dataset::GT_DEPTH_CHANNEL.into(), dataset::GT_COC_TRACED_CHANNEL.into(), dataset::GT_RMS_TRACED_CHANNEL.into()],
+        depth_miss_value: "+inf".into(),
+        coc_miss_value: dataset::COC_MISS,
+        description: format!("{}; each ground-truth EXR has a .json sidecar with its fingerprint and `traced_ground_truth` (what was done, pixel counts)", super::traced_truth::TRACED_GT_DESCRIPTION),
+    }
 }
 
 /// What the ground-truth images hold (the manifest's `ground_truth`).

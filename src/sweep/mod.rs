@@ -98,6 +98,7 @@ pub mod plan;
 mod resume;
 pub mod run;
 pub mod spec;
+pub mod traced_truth;
 
 pub use fuse::{fuse_dataset, parse_measure, parse_method, parse_resampler, FuseOptions, FuseReport};
 pub use ground_truth::{ground_truth, GroundTruth};

@@ -169,6 +169,10 @@ pub struct SweepPlan {
     pub frames: Vec<CameraDesc>,
     pub plane: PlanePose,
     pub homographies: Vec<Homography>,
+    /// `model = "traced"`: each frame's homography is fitted to traced chief-ray points
+    /// (crate::sweep::traced_truth), this is its fit (`None` for the pupil model and the
+    /// reference pose itself).
+    pub traced_fits: Vec<Option<dataset::TracedHomographyFit>>,
     pub render: RenderConfig,
     /// [`scene_fingerprint`] of the loaded scene (every image of the dataset shares it).
     pub scene_fingerprint: String,
@@ -237,7 +241,19 @@ pub fn plan_sweep(loaded: &LoadedScene, opts: &SweepOptions) -> Result<SweepPlan
     let reference = frame_camera(&base, &spec, spec.reference_value)?;
     let frames = spec.values.iter().map(|v| frame_camera(&base, &spec, *v)).collect::<Result<Vec<_>>>()?;
     let plane = registration_plane(&base, &spec)?;
-    let homographies = frames.iter().map(|f| frame_homography(f, &reference, &plane)).collect::<Result<Vec<_>>>()?;
+    let mut homographies = frames.iter().map(|f| frame_homography(f, &reference, &plane)).collect::<Result<Vec<_>>>()?;
+    // Traced frames: the map fitted to the real lens's chief rays replaces the pupil model's
+    // (which the fit records), except for the reference pose itself (the identity).
+    let mut traced_fits = vec![None; frames.len()];
+    for (k, f) in frames.iter().enumerate() {
+        if homographies[k].h_mm == DMat3::IDENTITY && homographies[k].depth_independent {
+            continue;
+        }
+        if let Some((h, fit)) = super::traced_truth::traced_homography(f, &reference, &plane, &homographies[k])? {
+            homographies[k] = h;
+            traced_fits[k] = Some(fit);
+        }
+    }
     let render = opts.render.apply(&loaded.render, OverrideNames::Flags)?;
     if loaded.exposure.as_ref().is_some_and(|e| e.apply_to_exr) {
         return Err(Error::invalid(
@@ -247,5 +263,5 @@ pub fn plan_sweep(loaded: &LoadedScene, opts: &SweepOptions) -> Result<SweepPlan
         ));
     }
     let scene_fingerprint = scene_fingerprint(&loaded.scene);
-    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, render, scene_fingerprint, exposure: loaded.exposure.clone() })
+    Ok(SweepPlan { scene_path: path.clone(), spec, base, reference, frames, plane, homographies, traced_fits, render, scene_fingerprint, exposure: loaded.exposure.clone() })
 }

@@ -97,12 +97,15 @@ pub(super) fn exr_size(path: &Path) -> Option<(u32, u32)> {
 }
 
 /// The size of a ground-truth EXR (both channels present) on disk, from its header.
-pub(super) fn gt_size(path: &Path) -> Option<(u32, u32)> {
+pub(super) fn gt_size(path: &Path, traced: bool) -> Option<(u32, u32)> {
     if !path.is_file() {
         return None;
     }
     let (w, h, names) = crate::output::read_exr_header(path).ok()?;
-    [dataset::GT_COC_CHANNEL, dataset::GT_DEPTH_CHANNEL].iter().all(|c| names.iter().any(|n| n == c)).then_some((w, h))
+    // A traced frame's ground truth has the traced blur channels (an older pupil-model ground
+    // truth of a traced frame counts as missing and is redone).
+    let coc = if traced { dataset::GT_COC_TRACED_CHANNEL } else { dataset::GT_COC_CHANNEL };
+    [coc, dataset::GT_DEPTH_CHANNEL].iter().all(|c| names.iter().any(|n| n == c)).then_some((w, h))
 }
 
 pub(super) fn image_state(plan: &SweepPlan, size: Option<(u32, u32)>, sidecar: &Path, cam: &CameraDesc, rendered: bool) -> OnDisk {
@@ -117,7 +120,7 @@ pub(super) fn frame_state(plan: &SweepPlan, out_dir: &Path, k: usize) -> OnDisk 
 }
 
 pub(super) fn gt_state(plan: &SweepPlan, path: &Path, cam: &CameraDesc) -> OnDisk {
-    image_state(plan, gt_size(path), &path.with_extension("json"), cam, false)
+    image_state(plan, gt_size(path, super::traced_truth::is_traced(cam)), &path.with_extension("json"), cam, false)
 }
 
 pub(super) fn pinhole_state(plan: &SweepPlan, out_dir: &Path) -> OnDisk {

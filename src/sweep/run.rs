@@ -122,13 +122,20 @@ fn render_image(
 fn write_ground_truth(plan: &SweepPlan, cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
     remove_if_present(&path.with_extension("json"))?;
     let gt = ground_truth(cam, accel)?;
-    dataset::write_exr_channels(
-        path,
-        gt.width,
-        gt.height,
-        &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_CHANNEL, &gt.coc_px)],
-    )?;
+    // A traced frame's blur layers carry their own names (crate::sweep::traced_truth).
+    match &gt.traced {
+        None => dataset::write_exr_channels(path, gt.width, gt.height, &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_CHANNEL, &gt.coc_px)])?,
+        Some(t) => dataset::write_exr_channels(
+            path,
+            gt.width,
+            gt.height,
+            &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_TRACED_CHANNEL, &gt.coc_px), (dataset::GT_RMS_TRACED_CHANNEL, &t.rms_px)],
+        )?,
+    }
     let mut side = json!({ "software": dataset::Software::this(), "fingerprint": plan.fingerprint(cam, false) });
+    if let Some(t) = &gt.traced {
+        side.as_object_mut().expect("json object").insert("traced_ground_truth".into(), json!(t.info));
+    }
     // The real blur over this frame's depth range, when [camera.optics] adds to the geometry.
     if let Some(depths) = super::ground_truth::blur_table_depths_mm(&gt) {
         if let Some(table) = super::ground_truth::psf_blur_table(cam, &depths)? {
