@@ -96,8 +96,10 @@ ground_truth = true
 ///   bits), with at most 0.5 % of pixels allowed to switch between hit and miss (edges, where
 ///   the f32 ray grazes a quad's border; measured 0).
 /// - CoC: both are the extent of the same ellipse, the pupil model from 32 rim points (up to
-///   0.5 % short), the traced spot from 48 rim points + a 20² grid, tabulated over 48 depths and
-///   interpolated; measured differences are printed; asserted 2 % + 0.05 px (about 3x).
+///   0.5 % short), the traced spot from 64 refined rim points + a 20² grid, tabulated and
+///   interpolated; measured max |difference| 0.052 px (near focus, coc < 1 px) and 0.080 %
+///   where coc > 1 px; asserted 2 % + 0.05 px per pixel (the sum is about 1.3x the worst
+///   near-focus pixel, 25x the relative figure).
 /// - Homography: the fit to traced points equals the pupil model's map (measured max element
 ///   difference ~1e-13 relative; asserted 1e-9), its residual is rounding (asserted 1e-9 px).
 #[test]
@@ -289,13 +291,16 @@ fn forward(desc: &CameraDesc, col: f64) -> Forward {
 
 /// Double Gauss, plane at 1500 mm, sensor focused at 1000 mm, pixels from the axis to 16.7°.
 /// Asserted (bounds = measured x margin, printed with --nocapture):
-/// - the traced depth matches the forward trace's to 2e-5 relative + 0.002 mm (measured: see
-///   the printout; the f32 hit distance alone is 6e-5 mm);
-/// - traced − pupil depth has the forward trace's sign and size (within 5 % + 0.002 mm) where
-///   it exceeds 0.01 mm;
+/// - the traced depth matches the forward trace's to 0.002 mm (measured ≤ 0.0002 mm at
+///   1520–1581 mm, the f32 rounding of a hit distance there being 1.2e-4 mm: 10x);
+/// - traced − pupil depth (+0.0012 mm at 3.4° to +0.853 mm at 16.7°) equals forward − pupil to
+///   the same 0.002 mm, so has its sign and size, where it exceeds 0.01 mm;
 /// - the traced spot extent and RMS radius match the forward trace's within 3 % + 0.1 px
-///   (measured ≤ 1 %: table interpolation and the grid-vs-stop sampling);
-/// - traced − pupil CoC has the forward trace's sign where |difference| > 0.5 px.
+///   (measured ≤ 1.7 % and ≤ 1.0 %: the blur table's interpolation and ray counts, and the
+///   pupil-plane vs stop-plane sampling; about 1.8x);
+/// - traced − pupil CoC has the forward trace's sign where |difference| > 0.5 px (the real
+///   lens's spot is smaller than the pupil model's disk here at every field: 7.6 → 5.0 px
+///   against 8.45 px).
 #[test]
 fn double_gauss_ground_truth_follows_the_forward_trace() {
     let dir = tempfile::tempdir().unwrap();
@@ -324,10 +329,10 @@ fn double_gauss_ground_truth_follows_the_forward_trace() {
             f.extent_px,
             f.rms_px
         );
-        assert!((zt - f.depth_mm).abs() <= 2e-5 * f.depth_mm + 0.002, "col {col}: depth {zt} vs forward {}", f.depth_mm);
+        assert!((zt - f.depth_mm).abs() <= 0.002, "col {col}: depth {zt} vs forward {}", f.depth_mm);
         let (dt, df) = (zt - zp, f.depth_mm - zp);
         if df.abs() > 0.01 {
-            assert!(dt.signum() == df.signum() && (dt - df).abs() <= 0.05 * df.abs() + 0.002, "col {col}: traced − pupil {dt} vs forward − pupil {df}");
+            assert!(dt.signum() == df.signum() && (dt - df).abs() <= 0.002, "col {col}: traced − pupil {dt} vs forward − pupil {df}");
         }
         assert!((ct - f.extent_px).abs() <= 0.03 * f.extent_px + 0.1, "col {col}: extent {ct} vs forward {}", f.extent_px);
         assert!((rt - f.rms_px).abs() <= 0.03 * f.rms_px + 0.1, "col {col}: rms {rt} vs forward {}", f.rms_px);
@@ -342,7 +347,9 @@ fn double_gauss_ground_truth_follows_the_forward_trace() {
 /// The chief-ray lattice (every 8 px) against exact aiming of every 3rd pixel, and the blur table
 /// against a dense reference (64² grid, 256 rim azimuths, 24 bisections) at 6³ off-node checks,
 /// on the double Gauss with lens 4°/−3° and sensor 3°/2° tilted (a 160 x 120 px, 0.1 mm sensor,
-/// depths 600–3000 mm). Bounds = measured x about 3 (printed).
+/// depths 600–3000 mm). Bounds = measured x about 3: chief rays max 4.7e-4 px (5.3e-4 mm at
+/// 600 mm, 1.1e-3 mm at 3000 mm), stop missed by ≤ 5.6e-4 mm; blur extent max 0.108 px
+/// (RMS 0.021 px), ≤ 1.5 % where above 2 px, RMS radius max 0.039 px (printed).
 #[test]
 fn double_gauss_interpolation_errors() {
     let dir = tempfile::tempdir().unwrap();
@@ -357,12 +364,12 @@ fn double_gauss_interpolation_errors() {
         let e = chief_interpolation_error(&desc, z, 3).unwrap();
         println!("chief-ray interpolation at {z} mm: {e:?}");
         assert!(e.pixels > 2000);
-        assert!(e.max_px <= 1e-3 && e.max_stop_miss_mm <= 1e-3, "{e:?}");
+        assert!(e.max_px <= 1.5e-3 && e.max_stop_miss_mm <= 1.5e-3, "{e:?}");
     }
     let b = blur_interpolation_error(&desc, 600.0, 3000.0, 6, 64).unwrap();
     println!("blur table vs dense reference: {b:?}");
     assert!(b.points == 216);
-    assert!(b.max_coc_rel <= 0.05 && b.max_coc_px <= 1.0 && b.max_rms_px <= 0.5, "{b:?}");
+    assert!(b.max_coc_rel <= 0.05 && b.max_coc_px <= 0.3 && b.max_rms_px <= 0.12, "{b:?}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -370,7 +377,9 @@ fn double_gauss_interpolation_errors() {
 
 /// The double Gauss, three lens tilts, 32 x 24 px, 2 spp: the manifest carries the traced
 /// homography fits and the traced ground-truth channels, the ground-truth EXRs hold them, a
-/// second run finds everything current, and the fusion runs.
+/// second run finds everything current, and the fusion runs. The fit residual is the double
+/// Gauss's distortion change over ±3° on this coarse sensor (measured max 0.0104 px; asserted
+/// < 0.05 px, 5x, and > 0: a real lens is no collineation).
 #[test]
 fn tiny_traced_sweep_writes_the_traced_fields_and_fuses() {
     let dir = tempfile::tempdir().unwrap();
@@ -432,7 +441,7 @@ ground_truth = true
         }
         let fit = fit.expect("traced fit");
         println!("frame {} ({:+} deg): {fit:?}", f.index, f.value);
-        assert!(fit.points == 17 * 13 && fit.rms_residual_px > 0.0 && fit.max_residual_px >= fit.rms_residual_px && fit.max_residual_px < 0.5);
+        assert!(fit.points == 17 * 13 && fit.rms_residual_px > 0.0 && fit.max_residual_px >= fit.rms_residual_px && fit.max_residual_px < 0.05);
         let g = read_exr_channels(&out.join(f.files.ground_truth.as_ref().unwrap())).unwrap();
         let (z, c, s) = (g.get("Z").unwrap(), g.get("coc_traced_px").unwrap(), g.get("rms_traced_px").unwrap());
         assert!(g.get("coc_px").is_none());

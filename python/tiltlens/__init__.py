@@ -438,7 +438,11 @@ class Dataset:
         if g:
             gc = read_exr(self.path / g)
             out["gt_depth"] = gc["Z"]
-            out["gt_coc"] = gc["coc_px"]
+            if "coc_px" in gc:
+                out["gt_coc"] = gc["coc_px"]
+            else:  # a traced sweep (model = "traced"): the traced spot's extent and RMS radius
+                out["gt_coc_traced"] = gc["coc_traced_px"]
+                out["gt_rms_traced"] = gc["rms_traced_px"]
         return out
 
     def __iter__(self):

@@ -40,6 +40,13 @@
 //!                                   the exit-pupil rim through the conjugate point meets the
 //!                                   sensor. Z = +∞ (as in the frames) and coc_px = −1 where the
 //!                                   chief ray hits nothing. frame_000.json: its fingerprint.
+//!                                   With `[camera.optics] model = "traced"` (crate::sweep::
+//!                                   traced_truth): Z along the *real* chief ray (through the stop
+//!                                   centre, from its entrance-pupil-plane crossing), NaN where no
+//!                                   real chief ray exists; coc_traced_px (the traced spot's whole
+//!                                   extent, pixels) and rms_traced_px (its RMS radius) in place
+//!                                   of coc_px, −1 on a miss, NaN where no ray passes the lens;
+//!                                   the .json adds `traced_ground_truth` (counts of such pixels).
 //! DIR/ground_truth/reference.exr    the same for the reference pose
 //! DIR/reference_pinhole.exr/.png    all-in-focus pinhole image of the reference view
 //! DIR/contact_sheet.png             all frames, downscaled, row-major in frame order, labelled
@@ -48,6 +55,10 @@
 //! Frame k of `manifest["frames"]` maps onto the reference with
 //! `homography.to_reference_px` (3 x 3, row-major, frame pixel → reference pixel, pixel centres
 //! at half-integers) or `to_reference_mm` (on {I}); `exact` says whether it holds at every depth.
+//! For traced frames it is a least-squares fit to the real chief rays' image points of the
+//! registration plane and `homography.traced_fit` (absent for the pupil model) holds the fit's
+//! residual (`rms_residual_px`, `max_residual_px`: the distortion change no homography models),
+//! its largest difference from the pupil model's map and that map (`pupil_model_to_reference_mm`).
 //! Images are upright: column grows with −x_I, row with +y_I (`pixel_mapping`).
 //!
 //! Loading it in Python (`pip install OpenEXR numpy`; channel names as above):

@@ -780,12 +780,13 @@ fn solve8(mut a: [[f64; 8]; 8], mut b: [f64; 8]) -> Option<[f64; 8]> {
         }
         a.swap(k, p);
         b.swap(k, p);
-        for i in k + 1..8 {
-            let f = a[i][k] / a[k][k];
-            for j in k..8 {
-                a[i][j] -= f * a[k][j];
+        let (pivot_row, pivot_b) = (a[k], b[k]);
+        for (row, bi) in a.iter_mut().zip(b.iter_mut()).skip(k + 1) {
+            let f = row[k] / pivot_row[k];
+            for (x, p) in row.iter_mut().zip(pivot_row.iter()).skip(k) {
+                *x -= f * p;
             }
-            b[i] -= f * b[k];
+            *bi -= f * pivot_b;
         }
     }
     let mut x = [0.0; 8];
