@@ -296,7 +296,7 @@ fn forward(desc: &CameraDesc, col: f64) -> Forward {
 /// - traced − pupil depth (+0.0012 mm at 3.4° to +0.853 mm at 16.7°) equals forward − pupil to
 ///   the same 0.002 mm, so has its sign and size, where it exceeds 0.01 mm;
 /// - the traced spot extent and RMS radius match the forward trace's within 3 % + 0.1 px
-///   (measured ≤ 1.7 % and ≤ 1.0 %: the blur table's interpolation and ray counts, and the
+///   (measured ≤ 1.7 % and ≤ 1.1 %: the blur table's interpolation and ray counts, and the
 ///   pupil-plane vs stop-plane sampling; about 1.8x);
 /// - traced − pupil CoC has the forward trace's sign where |difference| > 0.5 px (the real
 ///   lens's spot is smaller than the pupil model's disk here at every field: 7.6 → 5.0 px

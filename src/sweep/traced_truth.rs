@@ -31,11 +31,16 @@
 //! region found by bisection along [`SPOT_RIM`] azimuths. `coc_traced_px` = the largest distance
 //! between two landing points (the whole spot's extent; the pupil model's `coc_px` is the same
 //! quantity for its ellipse), `rms_traced_px` = the RMS distance of the grid's landing points
-//! from their centroid, both in pixels. Exact spots cost ~10³ rays, so they are tabulated on a
-//! coarse grid: [`BLUR_NODES`] image positions x [`BLUR_DEPTHS`] depths along each node's real
-//! chief ray (uniform in 1/depth over the frame's finite `Z` range, the variable defocus is
-//! linear in), and every pixel takes the trilinear interpolation at its (column, row, 1/Z)
-//! (measured against a dense per-pixel reference by [`blur_interpolation_error`]). `-1` where
+//! from their centroid, both in pixels (the two ends of the extent are refined by a local search
+//! along the rim: they often sit at a corner between two clipping apertures). Exact spots cost
+//! ~2·10³ rays, so they are tabulated: at [`BLUR_NODES`] image positions, [`BLUR_DEPTHS`] depths
+//! along each node's real chief ray (uniform in 1/depth over the frame's finite `Z` range widened
+//! by 25 % each way) plus the depth the pupil model focuses on it, each spot keyed by the pupil
+//! model's signed defocus w of its point ([`TracedLens::defocus`]). A pixel interpolates each
+//! of its four surrounding nodes linearly in w at its own point's w, then bilinearly between the
+//! nodes. Keying by w instead of depth lines up the V of the blur through focus across a tilted
+//! plane of focus (at one depth, neighbouring nodes are on different sides of focus); measured
+//! against a dense per-pixel reference by [`blur_interpolation_error`]. `-1` where
 //! the chief ray hits nothing (as `coc_px`), NaN where no ray of the point's bundle passes the
 //! lens (fully vignetted) or no chief ray exists.
 //!
@@ -449,7 +454,7 @@ pub struct TracedGroundTruthInfo {
 
 /// The words of [`TracedGroundTruthInfo::description`] (and of the manifest's ground-truth docs
 /// for traced sweeps).
-pub const TRACED_GT_DESCRIPTION: &str = "traced-prescription ground truth (model = \"traced\"): Z = distance (mm) along the pixel centre's real chief ray (aimed through the stop centre, traced surface by surface) from where it crosses the paraxial entrance-pupil plane to the first surface, +inf on a miss, NaN where no real chief ray exists; coc_traced_px = the whole traced spot's extent (largest distance between two landing points of rays from the visible point through a pupil grid and along the rim of the passing region, every aperture clipping) on this frame's sensor, pixels; rms_traced_px = the RMS radius of that spot about its centroid, pixels; both -1 on a miss and NaN where no ray passes or no chief ray exists; tabulated on 9 x 7 image positions x 64 depths (uniform in 1/Z) and interpolated trilinearly; chief rays aimed exactly every 8 px and interpolated (src/sweep/traced_truth.rs)";
+pub const TRACED_GT_DESCRIPTION: &str = "traced-prescription ground truth (model = \"traced\"): Z = distance (mm) along the pixel centre's real chief ray (aimed through the stop centre, traced surface by surface) from where it crosses the paraxial entrance-pupil plane to the first surface, +inf on a miss, NaN where no real chief ray exists; coc_traced_px = the whole traced spot's extent (largest distance between two landing points of rays from the visible point through a pupil grid and along the rim of the passing region, every aperture clipping) on this frame's sensor, pixels; rms_traced_px = the RMS radius of that spot about its centroid, pixels; both -1 on a miss and NaN where no ray passes or no chief ray exists; tabulated at 9 x 7 image positions x 64 depths (+ the pupil model's focus) keyed by the pupil model's signed defocus and interpolated; chief rays aimed exactly every 8 px and interpolated (src/sweep/traced_truth.rs)";
 
 /// The ground truth of a traced frame (module docs): (depth mm, coc_traced px, rms_traced px, info).
 pub fn traced_layers(lens: &TracedLens, accel: &Accel) -> (Vec<f32>, Vec<f32>, Vec<f32>, TracedGroundTruthInfo) {
