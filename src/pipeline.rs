@@ -30,8 +30,9 @@ pub(crate) fn accel_ray(r: &CameraRay) -> Ray {
 pub fn render_scene(scene: &Scene, accel: &Accel, camera: &PupilCamera, config: &RenderConfig, progress: bool) -> Result<RenderResult> {
     config.validate()?;
     let integrator = Integrator::new(scene, accel, config.integrator);
-    // The camera's depth probe (through-focus diffraction): the closest triangle along the chief ray.
-    let probe = |o: glam::DVec3, d: glam::DVec3| accel.intersect(&Ray::new(o.as_vec3(), d.as_vec3())).map(|h| h.t as f64);
+    // The camera's depth probe (through-focus diffraction): the first surface the chief ray
+    // sees, through alpha-masked texels as camera rays go (the closest triangle without alpha).
+    let probe = |o: glam::DVec3, d: glam::DVec3| integrator.first_visible_distance(&Ray::new(o.as_vec3(), d.as_vec3())).map(|t| t as f64);
     render_probed(camera, &config.driver, progress, |ray, sampler| integrator.li(&accel_ray(ray), sampler), probe)
 }
 

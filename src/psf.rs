@@ -285,7 +285,9 @@ impl Psf {
         let (r, fr) = invert_guided(&self.row_cdf, a, ROW_GUIDE, |g| self.row_guide[g] as usize);
         let cg = &self.col_guide[r * (COL_GUIDE + 1)..(r + 1) * (COL_GUIDE + 1)];
         let (c, fc) = invert_guided(&self.col_cdf[r * (n + 1)..(r + 1) * (n + 1)], b, COL_GUIDE, |g| cg[g] as usize);
-        let off = |i: usize, f: f64| (i as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
+        // usize → f64 through u32 (i < GRID): one conversion instruction instead of the
+        // unsigned 64-bit sequence, the same value.
+        let off = |i: usize, f: f64| (i as u32 as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
         (off(c, fc), off(r, fr))
     }
 }
@@ -306,7 +308,9 @@ fn invert(cdf: &[f64], u: f64) -> (usize, f64) {
 #[inline]
 fn invert_guided(cdf: &[f64], u: f64, g: usize, guide: impl Fn(usize) -> usize) -> (usize, f64) {
     let n = cdf.len() - 1;
-    let k = ((u * g as f64) as usize).min(g - 1);
+    // Through i64 (one conversion and a clamp): f64 → usize has no single instruction and
+    // cost a dozen per lookup; the same k for every u, NaN (0) included.
+    let k = ((u * g as f64) as i64).clamp(0, g as i64 - 1) as usize;
     let lo = guide(k);
     let hi = (guide(k + 1) + 1).min(n);
     // cdf[lo] ≤ k/g ≤ u; count the entries lo+1 ..= hi that are ≤ u.
@@ -430,7 +434,21 @@ pub struct ThroughFocus {
     /// Per W020 entry: the fraction of the PSF's energy beyond the table's 112 λN (Parseval: the
     /// total is 4π in these units), which the sampler leaves out (renormalising the rest).
     pub outside: Vec<f64>,
+    /// Per W020 entry: the guide table of its radial CDF ([`TF_GUIDE`] + 1 entries, as
+    /// [`Psf`]'s): a quantile is found in a step or two instead of an 11-step binary search
+    /// (the searches were most of a through-focus sample's cost, README "Diffraction,
+    /// aberrations and aperture shape").
+    guide: Vec<u16>,
+    /// Guide of the W020 grid: entry k is the last grid index with w020 ≤ −TF_MAX_W020 + k ·
+    /// [`TF_W020_GUIDE_STEP`] (the finest grid step, so a guide cell holds at most one grid
+    /// point and the bracket is the guide entry or the next).
+    w020_guide: Vec<u16>,
 }
+
+/// Guide entries per radial CDF (u16 indices: TF_NV < 65 536).
+const TF_GUIDE: usize = 256;
+/// Width (waves) of the W020 grid's guide cells: the grid's finest step.
+const TF_W020_GUIDE_STEP: f64 = 1.0 / 32.0;
 
 impl ThroughFocus {
     /// Tables for the radial wavefront `w_rho(ρ)` (waves at this wavelength); `j0` from
@@ -480,8 +498,16 @@ impl ThroughFocus {
             })
             .collect();
         let outside = rows.iter().map(|r| r.1).collect();
-        let cdf = rows.into_iter().flat_map(|r| r.0).collect();
-        ThroughFocus { w020, cdf, outside }
+        let cdf: Vec<f64> = rows.into_iter().flat_map(|r| r.0).collect();
+        let guide = cdf.chunks_exact(TF_NV + 1).flat_map(|c| guide_table(c, TF_GUIDE)).map(|i| i as u16).collect();
+        let cells = (2.0 * TF_MAX_W020 / TF_W020_GUIDE_STEP) as usize;
+        let w020_guide = (0..=cells)
+            .map(|k| {
+                let edge = -TF_MAX_W020 + k as f64 * TF_W020_GUIDE_STEP;
+                (w020.partition_point(|&w| w <= edge).max(1) - 1) as u16
+            })
+            .collect();
+        ThroughFocus { w020, cdf, outside, guide, w020_guide }
     }
 
     /// Whether the tables cover defocus `w020` (waves).
@@ -502,15 +528,27 @@ impl ThroughFocus {
     fn bracket(&self, w020: f64) -> (usize, f64) {
         let w020 = w020.clamp(-TF_MAX_W020, TF_MAX_W020);
         let n = self.w020.len();
-        let i = self.w020.partition_point(|&w| w <= w020).clamp(1, n - 1) - 1;
+        // The guide cell's entry, then at most a step each way (a step back only where the
+        // cell index rounded up at an edge): the binary search's answer, the last i ≤ n − 2
+        // with w020[i] ≤ w020 (0 for a NaN, as partition_point gives).
+        let cell = (((w020 + TF_MAX_W020) / TF_W020_GUIDE_STEP) as i64).clamp(0, self.w020_guide.len() as i64 - 1) as usize;
+        let mut i = self.w020_guide[cell] as usize;
+        while i + 1 < n && self.w020[i + 1] <= w020 {
+            i += 1;
+        }
+        while i > 0 && self.w020[i] > w020 {
+            i -= 1;
+        }
+        let i = i.min(n - 2);
         (i, ((w020 - self.w020[i]) / (self.w020[i + 1] - self.w020[i])).clamp(0.0, 1.0))
     }
 
     /// The radius (λN) at quantile `a` of grid entry `k` (uniform in area within an interval).
     #[inline]
     fn quantile(&self, k: usize, a: f64) -> f64 {
-        let (j, f) = invert(self.radial_cdf(k), a);
-        let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
+        let g = &self.guide[k * (TF_GUIDE + 1)..(k + 1) * (TF_GUIDE + 1)];
+        let (j, f) = invert_guided(self.radial_cdf(k), a, TF_GUIDE, |i| g[i] as usize);
+        let (v0, v1) = (j as u32 as f64 * TF_DV, (j as u32 + 1) as f64 * TF_DV); // j < TF_NV: exact via u32
         (v0 * v0 + f * (v1 * v1 - v0 * v0)).sqrt()
     }
 
@@ -523,7 +561,7 @@ impl ThroughFocus {
     pub fn sample(&self, w020: f64, a: f64, b: f64) -> (f64, f64) {
         let (i, t) = self.bracket(w020);
         let v = (1.0 - t) * self.quantile(i, a) + t * self.quantile(i + 1, a);
-        let (s, c) = (2.0 * std::f64::consts::PI * b).sin_cos();
+        let (s, c) = sin_cos_turn(b);
         (v * c, v * s)
     }
 
@@ -532,6 +570,32 @@ impl ThroughFocus {
     pub fn ee_radius(&self, w020: f64, q: f64) -> f64 {
         let (i, t) = self.bracket(w020);
         (1.0 - t) * self.quantile(i, q) + t * self.quantile(i + 1, q)
+    }
+}
+
+/// (sin 2πb, cos 2πb) for b ∈ [0, 1), the through-focus offset's angle: the quadrant q = ⌊4b⌋
+/// by exact swaps and signs, the angle φ = (4b − q)·π/2 inside it folded to ≤ π/4 (φ > π/4 as
+/// π/2 − φ) for the polynomial [`crate::sampling::sin_cos_quarter`] (4b, 4b − q and 1 − f are
+/// exact). Within a few ulps of libm's sincos (tested), at a quarter of its instructions: libm
+/// reduces its argument by 2π in extended precision, which a uniform turn does not need.
+#[inline]
+pub(crate) fn sin_cos_turn(b: f64) -> (f64, f64) {
+    use crate::sampling::sin_cos_quarter;
+    use std::f64::consts::FRAC_PI_2;
+    let t = 4.0 * b;
+    let q = (t as usize).min(3);
+    let f = t - q as f64;
+    let (s, c) = if f <= 0.5 {
+        sin_cos_quarter(FRAC_PI_2 * f)
+    } else {
+        let (s, c) = sin_cos_quarter(FRAC_PI_2 * (1.0 - f));
+        (c, s)
+    };
+    match q {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
     }
 }
 
@@ -665,7 +729,7 @@ impl WaveOptics {
     /// The channel of PSF sample dimension `a`: with three wavelengths c = ⌊3a⌋ and `a` rescaled
     /// for reuse (channel `Some(c)`); with one, channel 0 and `a` unchanged (channel `None`).
     #[inline]
-    fn pick_channel(&self, a: f64) -> (Option<u8>, usize, f64) {
+    pub(crate) fn pick_channel(&self, a: f64) -> (Option<u8>, usize, f64) {
         if self.wavelengths_mm.len() == 3 {
             let t = 3.0 * a;
             let c = (t.floor() as usize).min(2);
@@ -709,6 +773,60 @@ mod tests {
                 assert_eq!(invert_guided(cdf, v, COL_GUIDE, |g| cg[g] as usize), invert(cdf, v), "row {r}, v = {v}");
             }
         }
+    }
+
+    /// The guided through-focus lookups return exactly the binary searches' answers: the W020
+    /// bracket (partition_point over the grid) on a dense sweep, the grid points themselves, the
+    /// ends and beyond, and the radial quantile (plain `invert`) at every entry of a Z11 table.
+    #[test]
+    fn through_focus_guides_match_binary_search() {
+        let z = ZernikeTerm::new(11, 0.3);
+        let tf = ThroughFocus::new(&|r| z.eval(r, 0.0).0, &tf_j0_table());
+        let n = tf.w020.len();
+        let plain_bracket = |w: f64| {
+            let w = w.clamp(-TF_MAX_W020, TF_MAX_W020);
+            tf.w020.partition_point(|&g| g <= w).clamp(1, n - 1) - 1
+        };
+        let mut ws: Vec<f64> = (0..200_000).map(|i| -25.0 + 50.0 * ((i as f64 * 0.618_033_988_749_895) % 1.0)).collect();
+        ws.extend(tf.w020.iter().copied());
+        ws.extend(tf.w020.iter().map(|w| w - 1e-15));
+        ws.extend(tf.w020.iter().map(|w| w + 1e-15));
+        ws.extend([-TF_MAX_W020, TF_MAX_W020, 0.0, -0.0, 1e300, -1e300]);
+        for &w in &ws {
+            assert_eq!(tf.bracket(w).0, plain_bracket(w), "w020 = {w}");
+        }
+        let us: Vec<f64> = (0..4000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).chain([0.0, 1.0 - f64::EPSILON]).collect();
+        for k in 0..n {
+            let cdf = tf.radial_cdf(k);
+            let g = &tf.guide[k * (TF_GUIDE + 1)..(k + 1) * (TF_GUIDE + 1)];
+            for &u in us.iter().chain(cdf.iter().take(TF_NV)) {
+                assert_eq!(invert_guided(cdf, u, TF_GUIDE, |i| g[i] as usize), invert(cdf, u), "entry {k}, u = {u}");
+            }
+        }
+    }
+
+    /// The turn's sine and cosine agree with libm's to 1e-15 (≈ 4 ulps of 1: the two round the
+    /// angle differently, 2πb against (4b − q)·π/2, each ≤ 4.4e-16 in argument) on a dense set of
+    /// b in [0, 1), the quadrant edges and the folds at π/4 included, and are exact at the
+    /// quadrant edges' zeros.
+    #[test]
+    fn sin_cos_turn_matches_libm() {
+        let mut bs: Vec<f64> = (0..1_000_000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).collect();
+        for k in 0..8 {
+            let e = k as f64 / 8.0;
+            bs.extend([e, e + 1e-17, (e - 1e-16).max(0.0)]);
+        }
+        bs.push(1.0 - f64::EPSILON / 2.0);
+        let mut worst = 0.0f64;
+        for &b in &bs {
+            let (s, c) = sin_cos_turn(b);
+            let (s0, c0) = (2.0 * std::f64::consts::PI * b).sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        eprintln!("sin_cos_turn: worst |Δ| against libm {worst:.2e}");
+        assert!(worst < 1e-15, "{worst}");
+        assert_eq!(sin_cos_turn(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos_turn(0.25), (1.0, -0.0));
     }
 
     /// J0 against its integral J0(x) = (1/π) ∫₀^π cos(x sin t) dt (trapezoid on the periodic

@@ -62,7 +62,8 @@ pub(crate) fn sin_cos_quarter_f32(x: f32) -> (f32, f32) {
 /// Shirley–Chiu concentric map of [0, 1)² onto the unit disk (area preserving, so stratified
 /// pupil samples stay stratified), with the angle reduced to |x| ≤ π/4 where
 /// [`sin_cos_quarter`] is exact to f64 rounding.
-#[inline]
+// Always inlined: the wave-optics camera calls it too, where the compiler had left it a call.
+#[inline(always)]
 pub fn concentric_disk(u: f64, v: f64) -> (f64, f64) {
     let a = 2.0 * u - 1.0;
     let b = 2.0 * v - 1.0;

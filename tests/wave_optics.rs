@@ -727,3 +727,90 @@ fn tilted_lens_and_sensor_rays_match_the_per_ray_construction() {
     // The aberrations are not negligible here (the comparison can fail): |ε| up to tens of µm.
     assert!(max_shift > 0.01, "max |ε| {max_shift}");
 }
+
+/// The through-focus depth probe sees what the camera sees (README "Diffraction, aberrations
+/// and aperture shape"): an edge (an emissive half-plane x ≥ 0 at P's depth, 1000 mm, its image
+/// 2 waves out of focus) seen through a fully transparent alpha-masked quad at 800 mm renders
+/// the same edge profile as without the quad — the probe passes the mask as camera rays do, so
+/// every pixel's W020 is the half-plane's. Bound 0.02 (THROUGH_FOCUS_BOUND, in units of the
+/// edge's plateau): both renders draw the same sampler numbers, so they differ only through the
+/// probed depth's f32 rounding across the pass-through (measured: 0, the images are identical). The control, the
+/// old closest-hit probe (`accel.intersect`: the quad's depth, ≈ 5 waves off), must differ by
+/// more than 0.1 at some column (measured 0.262: the test can fail). `first_visible_distance` itself: masked
+/// (alpha 0 / 1) and blended (coverage 0.3 / 0.7 against 0.5) quads, and the plain closest hit
+/// without alpha.
+#[test]
+fn depth_probe_sees_through_alpha_masks() {
+    use glam::Vec3;
+    use tiltlens::accel::{Accel, Ray};
+    use tiltlens::integrator::Integrator;
+    use tiltlens::scene::{AlphaMode, Material, Scene, Triangle};
+    use tiltlens::settings::{DriverConfig, IntegratorConfig, RenderConfig};
+    let quad = |s: &mut Scene, x0: f32, x1: f32, h: f32, z: f32, material: u32| {
+        let b = s.positions.len() as u32;
+        for (x, y) in [(x0, -h), (x1, -h), (x1, h), (x0, h)] {
+            s.push_vertex(Vec3::new(x, y, z), Some(Vec3::Z), None);
+        }
+        s.triangles.push(Triangle { v: [b, b + 1, b + 2], material });
+        s.triangles.push(Triangle { v: [b, b + 2, b + 3], material });
+    };
+    // Material 0: the emitter; 1: the alpha quad (mode, alpha).
+    let scene = |front: Option<(AlphaMode, f32)>| {
+        let mut s = Scene::default();
+        s.materials.push(Material { name: "edge".into(), base_color: [0.0; 3], emission: [1.0; 3], two_sided: true, ..Default::default() });
+        quad(&mut s, 0.0, 300.0, 300.0, P.z as f32, 0);
+        if let Some((alpha_mode, alpha)) = front {
+            s.materials.push(Material { name: "mask".into(), base_color: [0.5; 3], two_sided: true, alpha_mode, alpha, ..Default::default() });
+            quad(&mut s, -300.0, 300.0, 300.0, -800.0, 1);
+        }
+        s
+    };
+    let ray = Ray::new(Vec3::new(1.0, 0.5, 0.0), Vec3::NEG_Z);
+    let settings = IntegratorConfig { max_depth: 1, russian_roulette_depth: 5 }; // black BSDFs: emission only
+    for (front, want) in [
+        (None, 1000.0),
+        (Some((AlphaMode::Opaque, 1.0)), 800.0),
+        (Some((AlphaMode::Mask, 0.0)), 1000.0),
+        (Some((AlphaMode::Mask, 1.0)), 800.0),
+        (Some((AlphaMode::Blend, 0.3)), 1000.0),
+        (Some((AlphaMode::Blend, 0.7)), 800.0),
+    ] {
+        let s = scene(front);
+        let accel = Accel::build(&s).unwrap();
+        let got = Integrator::new(&s, &accel, settings).first_visible_distance(&ray).unwrap();
+        assert!((got - want).abs() < 1e-3, "{front:?}: {got} vs {want}");
+        if front.is_none() || front.unwrap().0 == AlphaMode::Opaque {
+            assert_eq!(Some(got), accel.intersect(&ray).map(|h| h.t), "without alpha the probe is the closest hit");
+        }
+    }
+    // The edge through the transparent mask, rendered through the pipeline's probe.
+    let (lens, ui) = lens();
+    let (w, h) = (96u32, 4u32);
+    let sensor = SensorPose::new(lens.exit_pupil_mm + sensor_for_signed_defocus(ui, 2.0), Rotation::IDENTITY).unwrap();
+    let cam = PupilCamera::new(lens, LensPose { rotation: Rotation::IDENTITY }, sensor, SensorGrid::new(0.001, w, h).unwrap(), Radiometry::Irradiance, DMat4::IDENTITY)
+        .unwrap()
+        .with_optics(&OpticsDesc { zernike_standard: vec![ZernikeCoefficient { noll: 11, waves: 0.126 }], ..diffraction() })
+        .unwrap();
+    assert!(cam.probes_depth());
+    let config = RenderConfig { integrator: settings, driver: DriverConfig { spp: 256, seed: 5, threads: Some(2), ..Default::default() }, ..Default::default() };
+    let profile = |r: &tiltlens::render::RenderResult| (0..w as usize).map(|c| (0..h as usize).map(|row| r.film.pixels[row * w as usize + c].mean[0]).sum::<f64>() / h as f64).collect::<Vec<f64>>();
+    let render = |s: &Scene, closest_hit: bool| {
+        let accel = Accel::build(s).unwrap();
+        if closest_hit {
+            let integ = Integrator::new(s, &accel, settings);
+            let probe = |o: DVec3, d: DVec3| accel.intersect(&Ray::new(o.as_vec3(), d.as_vec3())).map(|h| h.t as f64);
+            profile(&tiltlens::render::render_probed(&cam, &config.driver, false, |r, smp| integ.li(&Ray::new(r.origin.as_vec3(), r.direction.as_vec3()), smp), probe).unwrap())
+        } else {
+            profile(&tiltlens::pipeline::render_scene(s, &accel, &cam, &config, false).unwrap())
+        }
+    };
+    let masked = scene(Some((AlphaMode::Mask, 0.0)));
+    let (plain, through, old) = (render(&scene(None), false), render(&masked, false), render(&masked, true));
+    let plateau = plain.iter().cloned().fold(0.0, f64::max);
+    assert!(plain[0] < 0.01 * plateau && plain[w as usize - 1] > 0.95 * plateau, "the edge's blur must fit the film: {plain:?}");
+    let worst = |p: &[f64]| p.iter().zip(&plain).map(|(a, b)| (a - b).abs() / plateau).fold(0.0, f64::max);
+    let (d_through, d_old) = (worst(&through), worst(&old));
+    eprintln!("edge behind a transparent mask: max |Δ profile| / plateau {d_through:.2e} (through the mask), {d_old:.3} (closest-hit probe)");
+    assert!(d_through < THROUGH_FOCUS_BOUND, "{d_through}");
+    assert!(d_old > 0.1, "the control must see the quad's defocus: {d_old}");
+}

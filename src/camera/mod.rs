@@ -331,9 +331,11 @@ impl PupilCamera {
     /// pupil ray of the sample passes through the same object point (see [`crate::psf`]);
     /// `None` takes the convolution path.
     pub fn generate_ray_psf(&self, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64), depth_mm: Option<f64>) -> Option<CameraRay> {
-        match &self.wave {
-            None => self.generate_ray(col, row, pupil_u, pupil_v),
-            Some(w) => self.generate_ray_wave(w, col, row, pupil_u, pupil_v, psf, depth_mm),
+        match (&self.wave, depth_mm) {
+            (None, _) => self.generate_ray(col, row, pupil_u, pupil_v),
+            // The common Zemax-grade case (disk, m = 0 terms, no field-dependent Seidel terms).
+            (Some(w), Some(t)) if w.through_focus() && !w.any_geometric => self.generate_ray_through_focus(w, col, row, pupil_u, pupil_v, psf, t),
+            (Some(w), _) => self.generate_ray_wave(w, col, row, pupil_u, pupil_v, psf, depth_mm),
         }
     }
 
@@ -371,7 +373,6 @@ impl PupilCamera {
     /// defocus at the sensor is W020 = (r_p²/2)(1/û_q − 1/û_s)/λ waves, positive when the rays
     /// cross before the sensor (û_q < û_s), as ε = −(û/r_p)λ∇W has it (the sign is tested in
     /// tests/wave_optics.rs with Z11).
-    #[cold]
     #[allow(clippy::too_many_arguments)] // the camera sample's parts, one argument each
     fn generate_ray_wave(&self, w: &WaveOptics, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64), depth_mm: Option<f64>) -> Option<CameraRay> {
         let f = &self.fast;
@@ -393,10 +394,16 @@ impl PupilCamera {
         // Through focus: τ of the probed point and its defocus (optical path difference, mm).
         let probe = match depth_mm {
             Some(t) if w.through_focus() => {
-                let dd = x_chief.truncate() - x_chief.w * f.e0;
                 let inv_tau = if t.is_finite() {
-                    let dir = line_into_scene(x_chief, f.e0, f.axis_world)?;
-                    dd.length_squared() / (t * dir.dot(dd))
+                    // τ = t (d̂·D)/|D|² with d̂ = ∓D/|D| (D oriented into the scene, as
+                    // line_into_scene does, with its degenerate case): 1/τ = ∓|D|/t.
+                    let dd = x_chief.truncate() - x_chief.w * f.e0;
+                    let along = dd.dot(f.axis_world);
+                    if !(along.abs() > 1e-300) {
+                        return None;
+                    }
+                    let len = dd.length();
+                    (if along > 0.0 { -len } else { len }) / t
                 } else {
                     0.0
                 };
@@ -439,6 +446,60 @@ impl PupilCamera {
             weight *= 3.0;
         }
         (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight, channel })
+    }
+
+    /// [`generate_ray_wave`](Self::generate_ray_wave) through focus with no geometric
+    /// aberration (the disk pupil of the through-focus tables, `w.any_geometric` false, a depth
+    /// given): the same ray, bit for bit, without the general path's branches and its
+    /// intermediate (channel, offset, λ, exact) tuple, which cost a fifth of the through-focus
+    /// camera sample (README "Diffraction, aberrations and aperture shape").
+    #[allow(clippy::too_many_arguments)] // the camera sample's parts, one argument each
+    #[inline]
+    fn generate_ray_through_focus(&self, w: &WaveOptics, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64), depth_mm: f64) -> Option<CameraRay> {
+        let f = &self.fast;
+        let (dx, dy) = concentric_disk(pupil_u, pupil_v);
+        let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
+        let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
+        let uh = (xh - self.exit_pupil).dot(f.axis);
+        let a = self.exit_pupil_radius_mm;
+        let x_chief = f.x0 + f.x_col * col + f.x_row * row;
+        // 1/τ and the defocus, as generate_ray_wave has them.
+        let inv_tau = if depth_mm.is_finite() {
+            let dd = x_chief.truncate() - x_chief.w * f.e0;
+            let along = dd.dot(f.axis_world);
+            if !(along.abs() > 1e-300) {
+                return None;
+            }
+            let len = dd.length();
+            (if along > 0.0 { -len } else { len }) / depth_mm
+        } else {
+            0.0
+        };
+        let opd_mm = 0.5 * a * a * (inv_tau - x_chief.w) / (f.x_e.w * uh);
+        let (channel, c, a_rest) = w.pick_channel(psf.0);
+        let lambda_mm = w.wavelengths_mm[c];
+        let w020 = opd_mm / lambda_mm;
+        let tf = &w.through_focus[c];
+        let exact = tf.covers(w020);
+        // Beyond the tables: the convolution path's best-focus PSF (as sample_psf_at_defocus).
+        let d = if exact { tf.sample(w020, a_rest, psf.1) } else { w.psfs[c].sample(a_rest, psf.1) };
+        let k = lambda_mm * uh / (2.0 * a);
+        let mut x = x_chief - f.x_sx * (d.0 * k) - f.x_sy * (d.1 * k);
+        if exact {
+            x = (inv_tau - x_chief.w) * f.e0.extend(1.0) + x;
+        }
+        let dir = line_into_scene(x, e, f.axis_world)?;
+        let mut weight = match self.radiometry {
+            Radiometry::Radiance => 1.0,
+            Radiometry::Irradiance => {
+                let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
+                irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)? * w.aperture.area_fraction
+            }
+        };
+        if channel.is_some() {
+            weight *= 3.0;
+        }
+        (weight.is_finite() && dir.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: dir, weight, channel })
     }
 
     /// The camera ray for continuous pixel position (col, row) and a pupil sample in [0, 1)².
