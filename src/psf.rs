@@ -20,11 +20,14 @@
 //!   radial CDFs ([`ThroughFocus`]) on a W020 grid (steps 1/32 wave to 1, 1/16 to 2, 1/8 to
 //!   8, 1/4 to [`TF_MAX_W020`] = 24), per wavelength, built once per process for each optics
 //!   description ([`WaveOptics::shared`]: a sweep's frames and ground truth share them). The render loop probes the scene along the chief
-//!   ray of each pixel's centre (closest hit; a miss is the point at infinity) and the camera
+//!   ray of each pixel's centre (the first surface the camera sees,
+//!   `Integrator::first_visible_distance`: alpha-masked texels are passed as camera rays pass
+//!   them; a miss is the point at infinity) and the camera
 //!   turns the depth into the probed point's defocus W020 (its Gaussian image against the
 //!   sensor, `PupilCamera::generate_ray_psf`); the offset Δ is drawn from I(·; W020)
-//!   (radius by inverting the two bracketing entries' CDFs at one quantile and interpolating
-//!   linearly in W020, uniform angle), and every pupil ray of the sample is aimed at the object
+//!   (radius: each bracketing entry's quantile, read from its inverse table of 4096 quantile
+//!   intervals — encircled energy within 1/4096 of the CDF's — interpolated linearly in W020;
+//!   uniform angle), and every pupil ray of the sample is aimed at the object
 //!   point at the probed depth whose chief image is x̂ − Δ, so the image of a point on a locally
 //!   planar surface is exactly I(·; W020) (the pupil blur is inside the PSF, not added to it).
 //!   This is what Zemax's image simulation assumes everywhere.
@@ -51,9 +54,11 @@
 //! - Through focus: exact for a locally planar, unoccluded surface whose depth is constant over
 //!   the PSF's footprint and over a pixel (one probe per pixel: the pixel's depth sets W020 for
 //!   all its samples). Approximate at occlusion edges and where the depth changes inside the
-//!   footprint; the tables' steps (λN/16 in radius, the W020 grid with interpolation between)
-//!   and their 112 λN extent (the energy beyond, ≤ 0.2 % in focus, is left out); the probe is
-//!   the closest triangle hit (alpha masks are not consulted).
+//!   footprint (README "Diffraction, aberrations and aperture shape": what an occlusion edge
+//!   does); the tables' steps (λN/16 in radius, the W020 grid with interpolation between, the
+//!   inverse tables' 1/4096 in EE) and their 112 λN extent (the energy beyond, ≤ 0.2 % in
+//!   focus, is left out); a blended (alpha BLEND) surface is seen by the probe where its
+//!   coverage is ≥ 0.5, one depth for the pixel's mixture.
 //! - Convolution path: diffraction and defocus (and the field-dependent Seidel terms) combine by
 //!   convolution instead of the exact |FT{P exp(2πi (W + W020 ρ²))}|²: max encircled-energy
 //!   error 0.190 / 0.171 / 0.126 at 0.5 / 1 / 2 waves (`tests/wave_optics.rs`, previous model)
@@ -434,19 +439,23 @@ pub struct ThroughFocus {
     /// Per W020 entry: the fraction of the PSF's energy beyond the table's 112 λN (Parseval: the
     /// total is 4π in these units), which the sampler leaves out (renormalising the rest).
     pub outside: Vec<f64>,
-    /// Per W020 entry: the guide table of its radial CDF ([`TF_GUIDE`] + 1 entries, as
-    /// [`Psf`]'s): a quantile is found in a step or two instead of an 11-step binary search
-    /// (the searches were most of a through-focus sample's cost, README "Diffraction,
-    /// aberrations and aperture shape").
-    guide: Vec<u16>,
+    /// Per W020 entry: its radii (λN) at the quantiles u_k = k / [`TF_NU`], k = 0 ..= TF_NU (the
+    /// exact inversion of the CDF, uniform in area inside an interval, rounded to f32): the
+    /// sampler interpolates linearly between two nodes instead of searching the 1793-entry CDF
+    /// (two binary searches were most of a through-focus sample's cost, README "Diffraction,
+    /// aberrations and aperture shape"). The quantile is monotone, so the interpolated radius
+    /// lies between the two nodes' radii and its CDF value within 1/TF_NU of u: the drawn
+    /// distribution's encircled energy is within 1/TF_NU = 2.4e-4 of the CDF's at every radius.
+    inverse: Vec<f32>,
     /// Guide of the W020 grid: entry k is the last grid index with w020 ≤ −TF_MAX_W020 + k ·
     /// [`TF_W020_GUIDE_STEP`] (the finest grid step, so a guide cell holds at most one grid
     /// point and the bracket is the guide entry or the next).
     w020_guide: Vec<u16>,
 }
 
-/// Guide entries per radial CDF (u16 indices: TF_NV < 65 536).
-const TF_GUIDE: usize = 256;
+/// Quantile intervals of the through-focus sampler's inverse table (module docs of
+/// [`ThroughFocus`]: EE within 1/TF_NU of the tables'; 321 × 4097 f32 = 5.3 MB per wavelength).
+pub(crate) const TF_NU: usize = 4096;
 /// Width (waves) of the W020 grid's guide cells: the grid's finest step.
 const TF_W020_GUIDE_STEP: f64 = 1.0 / 32.0;
 
@@ -499,7 +508,7 @@ impl ThroughFocus {
             .collect();
         let outside = rows.iter().map(|r| r.1).collect();
         let cdf: Vec<f64> = rows.into_iter().flat_map(|r| r.0).collect();
-        let guide = cdf.chunks_exact(TF_NV + 1).flat_map(|c| guide_table(c, TF_GUIDE)).map(|i| i as u16).collect();
+        let inverse = cdf.par_chunks(TF_NV + 1).flat_map_iter(|c| (0..=TF_NU).map(move |k| quantile_of(c, k as f64 / TF_NU as f64) as f32)).collect();
         let cells = (2.0 * TF_MAX_W020 / TF_W020_GUIDE_STEP) as usize;
         let w020_guide = (0..=cells)
             .map(|k| {
@@ -507,7 +516,7 @@ impl ThroughFocus {
                 (w020.partition_point(|&w| w <= edge).max(1) - 1) as u16
             })
             .collect();
-        ThroughFocus { w020, cdf, outside, guide, w020_guide }
+        ThroughFocus { w020, cdf, outside, inverse, w020_guide }
     }
 
     /// Whether the tables cover defocus `w020` (waves).
@@ -543,13 +552,20 @@ impl ThroughFocus {
         (i, ((w020 - self.w020[i]) / (self.w020[i + 1] - self.w020[i])).clamp(0.0, 1.0))
     }
 
-    /// The radius (λN) at quantile `a` of grid entry `k` (uniform in area within an interval).
+    /// The radius (λN) at quantile `a` of defocus `w020`: each bracketing grid entry's radius
+    /// interpolated between its two inverse-table nodes, then linearly in W020.
     #[inline]
-    fn quantile(&self, k: usize, a: f64) -> f64 {
-        let g = &self.guide[k * (TF_GUIDE + 1)..(k + 1) * (TF_GUIDE + 1)];
-        let (j, f) = invert_guided(self.radial_cdf(k), a, TF_GUIDE, |i| g[i] as usize);
-        let (v0, v1) = (j as u32 as f64 * TF_DV, (j as u32 + 1) as f64 * TF_DV); // j < TF_NV: exact via u32
-        (v0 * v0 + f * (v1 * v1 - v0 * v0)).sqrt()
+    fn radius(&self, w020: f64, a: f64) -> f64 {
+        let (i, t) = self.bracket(w020);
+        let x = a * TF_NU as f64;
+        let k = (x as i64).clamp(0, TF_NU as i64 - 1) as usize;
+        let f = x - k as u32 as f64;
+        let row = |i: usize| {
+            let r = &self.inverse[i * (TF_NU + 1) + k..i * (TF_NU + 1) + k + 2];
+            let (r0, r1) = (r[0] as f64, r[1] as f64);
+            r0 + f * (r1 - r0)
+        };
+        (1.0 - t) * row(i) + t * row(i + 1)
     }
 
     /// An offset (units of λN) from the PSF at defocus `w020` (clamped to the tables) for sample
@@ -559,8 +575,7 @@ impl ThroughFocus {
     /// two would have; the offset is continuous in W020, so a sensor point's offset does not
     /// jump where W020 varies across the image), angle 2πb.
     pub fn sample(&self, w020: f64, a: f64, b: f64) -> (f64, f64) {
-        let (i, t) = self.bracket(w020);
-        let v = (1.0 - t) * self.quantile(i, a) + t * self.quantile(i + 1, a);
+        let v = self.radius(w020, a);
         let (s, c) = sin_cos_turn(b);
         (v * c, v * s)
     }
@@ -568,9 +583,16 @@ impl ThroughFocus {
     /// Radius (λN) holding the fraction `q` of the PSF at defocus `w020`, as [`sample`](Self::sample)
     /// draws it (the ground truth's encircled-energy radii about the PSF's centre).
     pub fn ee_radius(&self, w020: f64, q: f64) -> f64 {
-        let (i, t) = self.bracket(w020);
-        (1.0 - t) * self.quantile(i, q) + t * self.quantile(i + 1, q)
+        self.radius(w020, q)
     }
+}
+
+/// The radius (λN) at quantile `u` of a radial CDF at v_k = k · TF_DV (uniform in area within
+/// an interval): the exact inversion behind [`ThroughFocus`]'s inverse table.
+fn quantile_of(cdf: &[f64], u: f64) -> f64 {
+    let (j, f) = invert(cdf, u);
+    let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
+    (v0 * v0 + f * (v1 * v1 - v0 * v0)).sqrt()
 }
 
 /// (sin 2πb, cos 2πb) for b ∈ [0, 1), the through-focus offset's angle: the quadrant q = ⌊4b⌋
@@ -775,11 +797,12 @@ mod tests {
         }
     }
 
-    /// The guided through-focus lookups return exactly the binary searches' answers: the W020
-    /// bracket (partition_point over the grid) on a dense sweep, the grid points themselves, the
-    /// ends and beyond, and the radial quantile (plain `invert`) at every entry of a Z11 table.
+    /// The through-focus lookups: the guided W020 bracket returns exactly partition_point's
+    /// answer on a dense sweep, the grid points themselves, the ends and beyond; the inverse
+    /// table's radii are the exact quantiles at its nodes and within 1/TF_NU in CDF between
+    /// them, at every entry of a Z11 table.
     #[test]
-    fn through_focus_guides_match_binary_search() {
+    fn through_focus_lookups_match_the_tables() {
         let z = ZernikeTerm::new(11, 0.3);
         let tf = ThroughFocus::new(&|r| z.eval(r, 0.0).0, &tf_j0_table());
         let n = tf.w020.len();
@@ -795,14 +818,28 @@ mod tests {
         for &w in &ws {
             assert_eq!(tf.bracket(w).0, plain_bracket(w), "w020 = {w}");
         }
+        // The inverse table: its nodes are the exact quantiles, and an interpolated radius's
+        // exact CDF value (continuous: uniform in area inside an interval) is within 1/TF_NU of
+        // its quantile (plus the f32 rounding of the nodes, ≤ 1e-6 in CDF here).
+        let cdf_at = |cdf: &[f64], v: f64| {
+            let j = ((v / TF_DV) as usize).min(TF_NV - 1);
+            let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
+            cdf[j] + (cdf[j + 1] - cdf[j]) * ((v * v - v0 * v0) / (v1 * v1 - v0 * v0)).clamp(0.0, 1.0)
+        };
         let us: Vec<f64> = (0..4000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).chain([0.0, 1.0 - f64::EPSILON]).collect();
-        for k in 0..n {
+        let mut worst = 0.0f64;
+        for (k, &w) in tf.w020.iter().enumerate() {
             let cdf = tf.radial_cdf(k);
-            let g = &tf.guide[k * (TF_GUIDE + 1)..(k + 1) * (TF_GUIDE + 1)];
-            for &u in us.iter().chain(cdf.iter().take(TF_NV)) {
-                assert_eq!(invert_guided(cdf, u, TF_GUIDE, |i| g[i] as usize), invert(cdf, u), "entry {k}, u = {u}");
+            for j in (0..=TF_NU).step_by(97) {
+                let exact = quantile_of(cdf, j as f64 / TF_NU as f64);
+                assert!((tf.inverse[k * (TF_NU + 1) + j] as f64 - exact).abs() <= 1e-6 * exact.max(1.0), "entry {k}, node {j}");
+            }
+            for &u in &us {
+                worst = worst.max((cdf_at(cdf, tf.ee_radius(w, u)) - u).abs());
             }
         }
+        eprintln!("inverse table: worst |CDF(radius(u)) − u| = {worst:.2e} (bound 1/TF_NU = {:.2e})", 1.0 / TF_NU as f64);
+        assert!(worst <= 1.0 / TF_NU as f64 + 1e-6, "{worst}");
     }
 
     /// The turn's sine and cosine agree with libm's to 1e-15 (≈ 4 ulps of 1: the two round the

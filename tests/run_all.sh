@@ -41,4 +41,6 @@ echo "== the paper's Zemax stack: orientation (raw sensor images; Zemax frame k 
 
 echo "== speed report: its arithmetic and checks on synthetic curves (the report itself: reference/run_speed_report.sh) =="
 "$PY" reference/test_speed_vs_error.py
+echo "== Zemax-grade speed against error, quick mode (runs, curves fall; the report itself: reference/zemax_speed_vs_error.sh) =="
+"$PY" reference/zemax_speed_vs_error.py --quick --tiltlens "$TILTLENS_BIN" > target/zemax_speed_vs_error_quick.md
 echo "== all tests passed =="

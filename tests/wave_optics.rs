@@ -728,6 +728,16 @@ fn tilted_lens_and_sensor_rays_match_the_per_ray_construction() {
     assert!(max_shift > 0.01, "max |ε| {max_shift}");
 }
 
+/// The rectangle [x0, x1] × [−h, h] at depth z facing +z (two triangles of `material`).
+fn add_rect(s: &mut tiltlens::scene::Scene, x0: f32, x1: f32, h: f32, z: f32, material: u32) {
+    let b = s.positions.len() as u32;
+    for (x, y) in [(x0, -h), (x1, -h), (x1, h), (x0, h)] {
+        s.push_vertex(glam::Vec3::new(x, y, z), Some(glam::Vec3::Z), None);
+    }
+    s.triangles.push(tiltlens::scene::Triangle { v: [b, b + 1, b + 2], material });
+    s.triangles.push(tiltlens::scene::Triangle { v: [b, b + 2, b + 3], material });
+}
+
 /// The through-focus depth probe sees what the camera sees (README "Diffraction, aberrations
 /// and aperture shape"): an edge (an emissive half-plane x ≥ 0 at P's depth, 1000 mm, its image
 /// 2 waves out of focus) seen through a fully transparent alpha-masked quad at 800 mm renders
@@ -744,16 +754,9 @@ fn depth_probe_sees_through_alpha_masks() {
     use glam::Vec3;
     use tiltlens::accel::{Accel, Ray};
     use tiltlens::integrator::Integrator;
-    use tiltlens::scene::{AlphaMode, Material, Scene, Triangle};
+    use tiltlens::scene::{AlphaMode, Material, Scene};
     use tiltlens::settings::{DriverConfig, IntegratorConfig, RenderConfig};
-    let quad = |s: &mut Scene, x0: f32, x1: f32, h: f32, z: f32, material: u32| {
-        let b = s.positions.len() as u32;
-        for (x, y) in [(x0, -h), (x1, -h), (x1, h), (x0, h)] {
-            s.push_vertex(Vec3::new(x, y, z), Some(Vec3::Z), None);
-        }
-        s.triangles.push(Triangle { v: [b, b + 1, b + 2], material });
-        s.triangles.push(Triangle { v: [b, b + 2, b + 3], material });
-    };
+    let quad = add_rect;
     // Material 0: the emitter; 1: the alpha quad (mode, alpha).
     let scene = |front: Option<(AlphaMode, f32)>| {
         let mut s = Scene::default();
@@ -813,4 +816,79 @@ fn depth_probe_sees_through_alpha_masks() {
     eprintln!("edge behind a transparent mask: max |Δ profile| / plateau {d_through:.2e} (through the mask), {d_old:.3} (closest-hit probe)");
     assert!(d_through < THROUGH_FOCUS_BOUND, "{d_through}");
     assert!(d_old > 0.1, "the control must see the quad's defocus: {d_old}");
+}
+
+/// What one depth per pixel does at an occlusion edge (README "Diffraction, aberrations and
+/// aperture shape"): an in-focus emissive half-plane (x ≤ 0 at 1000 mm, radiance 1) in front of
+/// a black plane at 2000 mm (≈ 11 waves out of focus). Pixels whose chief ray meets the
+/// background aim their samples at background points with the background's wide PSF, and the
+/// pupil rays towards those points that cross the near plane inside the half-plane see it: the
+/// in-focus edge gets a halo on the background side. The reference is the convolution path (no
+/// depth: the in-focus PSF, exact for the in-focus half-plane), rendered with the same sampler
+/// numbers. Pinned here: on the foreground side, 3 px (6 µm ≈ 4.4 λN) or more from the edge,
+/// the two agree within THROUGH_FOCUS_BOUND (their pixels probe the in-focus plane: the same
+/// PSF; measured 0.0090); the halo's height (measured 0.423 of the plateau next to the edge,
+/// falling to 0.01 over ≈ 45 px, the background's blur radius; the convolution reference falls
+/// to 0.08 within 2 px) must stay below 0.5, its ceiling (half the background's blur disc is
+/// inside the half-plane at the edge). A model that fixed edges would have to update this and
+/// the README.
+#[test]
+fn occlusion_edge_of_an_in_focus_plane_over_a_defocused_one() {
+    use tiltlens::accel::{Accel, Ray};
+    use tiltlens::integrator::Integrator;
+    use tiltlens::scene::{Material, Scene};
+    use tiltlens::settings::{DriverConfig, IntegratorConfig, RenderConfig};
+    let mut s = Scene::default();
+    s.materials.push(Material { name: "front".into(), base_color: [0.0; 3], emission: [1.0; 3], two_sided: true, ..Default::default() });
+    s.materials.push(Material { name: "back".into(), base_color: [0.0; 3], two_sided: true, ..Default::default() });
+    add_rect(&mut s, -600.0, 0.0, 600.0, P.z as f32, 0);
+    add_rect(&mut s, -1200.0, 1200.0, 1200.0, 2.0 * P.z as f32, 1);
+    let accel = Accel::build(&s).unwrap();
+    let settings = IntegratorConfig { max_depth: 1, russian_roulette_depth: 5 };
+    let integ = Integrator::new(&s, &accel, settings);
+    let (lens, ui) = lens();
+    let (w, h, pitch) = (96u32, 4u32, 0.002);
+    let sensor = SensorPose::new(lens.exit_pupil_mm + ui, Rotation::IDENTITY).unwrap();
+    let cam = PupilCamera::new(lens, LensPose { rotation: Rotation::IDENTITY }, sensor, SensorGrid::new(pitch, w, h).unwrap(), Radiometry::Irradiance, DMat4::IDENTITY)
+        .unwrap()
+        .with_optics(&OpticsDesc { zernike_standard: vec![ZernikeCoefficient { noll: 11, waves: 0.126 }], ..diffraction() })
+        .unwrap();
+    let spp = 256u32;
+    let config = RenderConfig { integrator: settings, driver: DriverConfig { spp, seed: 5, threads: Some(2), ..Default::default() }, ..Default::default() };
+    let r = tiltlens::pipeline::render_scene(&s, &accel, &cam, &config, false).unwrap();
+    let through: Vec<f64> = (0..w as usize).map(|c| (0..h as usize).map(|row| r.film.pixels[row * w as usize + c].mean[0]).sum::<f64>() / h as f64).collect();
+    // The convolution path, the render loop's sample layout (dims 0–1 position, 2–3 pupil,
+    // 4–5 PSF) with no depth.
+    let conv: Vec<f64> = (0..w as usize)
+        .map(|c| {
+            let mut sum = 0.0;
+            for row in 0..h as usize {
+                let mut smp = PixelSampler::new(SamplerKind::Sobol, (row * w as usize + c) as u64, 0, 5);
+                for i in 0..spp as u64 {
+                    smp.start_sample(i);
+                    let (jx, jy) = smp.next_2d();
+                    let (pu, pv) = smp.next_2d();
+                    let psf = smp.next_2d();
+                    if let Some(ray) = cam.generate_ray_psf(c as f64 + jx, row as f64 + jy, pu, pv, psf, None) {
+                        sum += ray.weight * integ.li(&Ray::new(ray.origin.as_vec3(), ray.direction.as_vec3()), &mut smp).rgb[0] as f64;
+                    }
+                }
+            }
+            sum / (h * spp) as f64
+        })
+        .collect();
+    let plateau = conv.iter().cloned().fold(0.0, f64::max);
+    // The image is upright: the half-plane x ≤ 0 is on the left, columns < w/2.
+    let edge = w as usize / 2;
+    let front = (0..edge - 3).map(|c| (through[c] - conv[c]).abs() / plateau).fold(0.0, f64::max);
+    let halo = (edge + 3..w as usize).map(|c| (through[c] - conv[c]) / plateau).fold(0.0, f64::max);
+    let halo_energy: f64 = (edge..w as usize).map(|c| (through[c] - conv[c]) / plateau).sum::<f64>() * pitch / lambda_n(ui, LAMBDA_MM);
+    let width = |p: &[f64]| p.iter().filter(|&&v| v > 0.1 * plateau && v < 0.9 * plateau).count();
+    eprintln!(
+        "occlusion edge: foreground side max |Δ| {front:.4}; background side halo max {halo:.3} of the plateau, excess energy {halo_energy:.2} λN × plateau; 10–90 % columns: through focus {}, convolution {}",
+        width(&through),
+        width(&conv)
+    );
+    assert!(front < THROUGH_FOCUS_BOUND, "foreground side: {front}");
+    assert!(halo < 0.5, "halo {halo}");
 }
