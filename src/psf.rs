@@ -598,8 +598,9 @@ fn quantile_of(cdf: &[f64], u: f64) -> f64 {
 /// (sin 2πb, cos 2πb) for b ∈ [0, 1), the through-focus offset's angle: the quadrant q = ⌊4b⌋
 /// by exact swaps and signs, the angle φ = (4b − q)·π/2 inside it folded to ≤ π/4 (φ > π/4 as
 /// π/2 − φ) for the polynomial [`crate::sampling::sin_cos_quarter`] (4b, 4b − q and 1 − f are
-/// exact). Within a few ulps of libm's sincos (tested), at a quarter of its instructions: libm
-/// reduces its argument by 2π in extended precision, which a uniform turn does not need.
+/// exact). Within a few ulps of libm's sincos (tested), which cost ≈ 130 instructions a call
+/// here (44 per camera sample of `cards_zemax`, callgrind): libm reduces any argument in
+/// extended precision, which a turn in [0, 1) does not need.
 #[inline]
 pub(crate) fn sin_cos_turn(b: f64) -> (f64, f64) {
     use crate::sampling::sin_cos_quarter;

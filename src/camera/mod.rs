@@ -450,9 +450,9 @@ impl PupilCamera {
 
     /// [`generate_ray_wave`](Self::generate_ray_wave) through focus with no geometric
     /// aberration (the disk pupil of the through-focus tables, `w.any_geometric` false, a depth
-    /// given): the same ray, bit for bit, without the general path's branches and its
-    /// intermediate (channel, offset, λ, exact) tuple, which cost a fifth of the through-focus
-    /// camera sample (README "Diffraction, aberrations and aperture shape").
+    /// given): the same ray, without the general path's branches and its intermediate
+    /// (channel, offset, λ, exact) tuple (instruction counts per sample: README "Diffraction,
+    /// aberrations and aperture shape").
     #[allow(clippy::too_many_arguments)] // the camera sample's parts, one argument each
     #[inline]
     fn generate_ray_through_focus(&self, w: &WaveOptics, col: f64, row: f64, pupil_u: f64, pupil_v: f64, psf: (f64, f64), depth_mm: f64) -> Option<CameraRay> {
