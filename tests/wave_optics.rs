@@ -745,7 +745,7 @@ fn add_rect(s: &mut tiltlens::scene::Scene, x0: f32, x1: f32, h: f32, z: f32, ma
 /// every pixel's W020 is the half-plane's. Bound 0.02 (THROUGH_FOCUS_BOUND, in units of the
 /// edge's plateau): both renders draw the same sampler numbers, so they differ only through the
 /// probed depth's f32 rounding across the pass-through (measured: 0, the images are identical). The control, the
-/// old closest-hit probe (`accel.intersect`: the quad's depth, ≈ 5 waves off), must differ by
+/// old closest-hit probe (`accel.intersect`: the quad's depth, several waves off), must differ by
 /// more than 0.1 at some column (measured 0.262: the test can fail). `first_visible_distance` itself: masked
 /// (alpha 0 / 1) and blended (coverage 0.3 / 0.7 against 0.5) quads, and the plain closest hit
 /// without alpha.
