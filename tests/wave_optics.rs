@@ -828,9 +828,9 @@ fn depth_probe_sees_through_alpha_masks() {
 /// numbers. Pinned here: on the foreground side, 3 px (6 µm ≈ 4.4 λN) or more from the edge,
 /// the two agree within THROUGH_FOCUS_BOUND (their pixels probe the in-focus plane: the same
 /// PSF; measured 0.0090); the halo's height (measured 0.423 of the plateau next to the edge,
-/// falling to 0.01 over ≈ 45 px, the background's blur radius; the convolution reference falls
-/// to 0.08 within 2 px) must stay below 0.5, its ceiling (half the background's blur disc is
-/// inside the half-plane at the edge). A model that fixed edges would have to update this and
+/// falling to 0.01 at ≈ 45 px; the convolution reference falls to 0.08 within 2 px) must stay
+/// below 0.5, its ceiling (half the background's blur disc is inside the half-plane at the
+/// edge). A model that fixed edges would have to update this and
 /// the README.
 #[test]
 fn occlusion_edge_of_an_in_focus_plane_over_a_defocused_one() {
