@@ -20,11 +20,14 @@
 //!   radial CDFs ([`ThroughFocus`]) on a W020 grid (steps 1/32 wave to 1, 1/16 to 2, 1/8 to
 //!   8, 1/4 to [`TF_MAX_W020`] = 24), per wavelength, built once per process for each optics
 //!   description ([`WaveOptics::shared`]: a sweep's frames and ground truth share them). The render loop probes the scene along the chief
-//!   ray of each pixel's centre (closest hit; a miss is the point at infinity) and the camera
+//!   ray of each pixel's centre (the first surface the camera sees,
+//!   `Integrator::first_visible_distance`: alpha-masked texels are passed as camera rays pass
+//!   them; a miss is the point at infinity) and the camera
 //!   turns the depth into the probed point's defocus W020 (its Gaussian image against the
 //!   sensor, `PupilCamera::generate_ray_psf`); the offset Δ is drawn from I(·; W020)
-//!   (radius by inverting the two bracketing entries' CDFs at one quantile and interpolating
-//!   linearly in W020, uniform angle), and every pupil ray of the sample is aimed at the object
+//!   (radius: each bracketing entry's quantile, read from its inverse table of 4096 quantile
+//!   intervals — encircled energy within 1/4096 of the CDF's — interpolated linearly in W020;
+//!   uniform angle), and every pupil ray of the sample is aimed at the object
 //!   point at the probed depth whose chief image is x̂ − Δ, so the image of a point on a locally
 //!   planar surface is exactly I(·; W020) (the pupil blur is inside the PSF, not added to it).
 //!   This is what Zemax's image simulation assumes everywhere.
@@ -51,9 +54,11 @@
 //! - Through focus: exact for a locally planar, unoccluded surface whose depth is constant over
 //!   the PSF's footprint and over a pixel (one probe per pixel: the pixel's depth sets W020 for
 //!   all its samples). Approximate at occlusion edges and where the depth changes inside the
-//!   footprint; the tables' steps (λN/16 in radius, the W020 grid with interpolation between)
-//!   and their 112 λN extent (the energy beyond, ≤ 0.2 % in focus, is left out); the probe is
-//!   the closest triangle hit (alpha masks are not consulted).
+//!   footprint (README "Diffraction, aberrations and aperture shape": what an occlusion edge
+//!   does); the tables' steps (λN/16 in radius, the W020 grid with interpolation between, the
+//!   inverse tables' 1/4096 in EE) and their 112 λN extent (the energy beyond, ≤ 0.2 % in
+//!   focus, is left out); a blended (alpha BLEND) surface is seen by the probe where its
+//!   coverage is ≥ 0.5, one depth for the pixel's mixture.
 //! - Convolution path: diffraction and defocus (and the field-dependent Seidel terms) combine by
 //!   convolution instead of the exact |FT{P exp(2πi (W + W020 ρ²))}|²: max encircled-energy
 //!   error 0.190 / 0.171 / 0.126 at 0.5 / 1 / 2 waves (`tests/wave_optics.rs`, previous model)
@@ -285,7 +290,9 @@ impl Psf {
         let (r, fr) = invert_guided(&self.row_cdf, a, ROW_GUIDE, |g| self.row_guide[g] as usize);
         let cg = &self.col_guide[r * (COL_GUIDE + 1)..(r + 1) * (COL_GUIDE + 1)];
         let (c, fc) = invert_guided(&self.col_cdf[r * (n + 1)..(r + 1) * (n + 1)], b, COL_GUIDE, |g| cg[g] as usize);
-        let off = |i: usize, f: f64| (i as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
+        // usize → f64 through u32 (i < GRID): one conversion instruction instead of the
+        // unsigned 64-bit sequence, the same value.
+        let off = |i: usize, f: f64| (i as u32 as f64 + f - 0.5 - (n / 2) as f64) / PADDING;
         (off(c, fc), off(r, fr))
     }
 }
@@ -306,7 +313,9 @@ fn invert(cdf: &[f64], u: f64) -> (usize, f64) {
 #[inline]
 fn invert_guided(cdf: &[f64], u: f64, g: usize, guide: impl Fn(usize) -> usize) -> (usize, f64) {
     let n = cdf.len() - 1;
-    let k = ((u * g as f64) as usize).min(g - 1);
+    // Through i64 (one conversion and a clamp): f64 → usize has no single instruction and
+    // cost a dozen per lookup; the same k for every u, NaN (0) included.
+    let k = ((u * g as f64) as i64).clamp(0, g as i64 - 1) as usize;
     let lo = guide(k);
     let hi = (guide(k + 1) + 1).min(n);
     // cdf[lo] ≤ k/g ≤ u; count the entries lo+1 ..= hi that are ≤ u.
@@ -430,7 +439,25 @@ pub struct ThroughFocus {
     /// Per W020 entry: the fraction of the PSF's energy beyond the table's 112 λN (Parseval: the
     /// total is 4π in these units), which the sampler leaves out (renormalising the rest).
     pub outside: Vec<f64>,
+    /// Per W020 entry: its radii (λN) at the quantiles u_k = k / [`TF_NU`], k = 0 ..= TF_NU (the
+    /// exact inversion of the CDF, uniform in area inside an interval, rounded to f32): the
+    /// sampler interpolates linearly between two nodes instead of searching the 1793-entry CDF
+    /// (two binary searches were most of a through-focus sample's cost, README "Diffraction,
+    /// aberrations and aperture shape"). The quantile is monotone, so the interpolated radius
+    /// lies between the two nodes' radii and its CDF value within 1/TF_NU of u: the drawn
+    /// distribution's encircled energy is within 1/TF_NU = 2.4e-4 of the CDF's at every radius.
+    inverse: Vec<f32>,
+    /// Guide of the W020 grid: entry k is the last grid index with w020 ≤ −TF_MAX_W020 + k ·
+    /// [`TF_W020_GUIDE_STEP`] (the finest grid step, so a guide cell holds at most one grid
+    /// point and the bracket is the guide entry or the next).
+    w020_guide: Vec<u16>,
 }
+
+/// Quantile intervals of the through-focus sampler's inverse table (module docs of
+/// [`ThroughFocus`]: EE within 1/TF_NU of the tables'; 321 × 4097 f32 = 5.3 MB per wavelength).
+pub(crate) const TF_NU: usize = 4096;
+/// Width (waves) of the W020 grid's guide cells: the grid's finest step.
+const TF_W020_GUIDE_STEP: f64 = 1.0 / 32.0;
 
 impl ThroughFocus {
     /// Tables for the radial wavefront `w_rho(ρ)` (waves at this wavelength); `j0` from
@@ -480,8 +507,16 @@ impl ThroughFocus {
             })
             .collect();
         let outside = rows.iter().map(|r| r.1).collect();
-        let cdf = rows.into_iter().flat_map(|r| r.0).collect();
-        ThroughFocus { w020, cdf, outside }
+        let cdf: Vec<f64> = rows.into_iter().flat_map(|r| r.0).collect();
+        let inverse = cdf.par_chunks(TF_NV + 1).flat_map_iter(|c| (0..=TF_NU).map(move |k| quantile_of(c, k as f64 / TF_NU as f64) as f32)).collect();
+        let cells = (2.0 * TF_MAX_W020 / TF_W020_GUIDE_STEP) as usize;
+        let w020_guide = (0..=cells)
+            .map(|k| {
+                let edge = -TF_MAX_W020 + k as f64 * TF_W020_GUIDE_STEP;
+                (w020.partition_point(|&w| w <= edge).max(1) - 1) as u16
+            })
+            .collect();
+        ThroughFocus { w020, cdf, outside, inverse, w020_guide }
     }
 
     /// Whether the tables cover defocus `w020` (waves).
@@ -502,16 +537,35 @@ impl ThroughFocus {
     fn bracket(&self, w020: f64) -> (usize, f64) {
         let w020 = w020.clamp(-TF_MAX_W020, TF_MAX_W020);
         let n = self.w020.len();
-        let i = self.w020.partition_point(|&w| w <= w020).clamp(1, n - 1) - 1;
+        // The guide cell's entry, then at most a step each way (a step back only where the
+        // cell index rounded up at an edge): the binary search's answer, the last i ≤ n − 2
+        // with w020[i] ≤ w020 (0 for a NaN, as partition_point gives).
+        let cell = (((w020 + TF_MAX_W020) / TF_W020_GUIDE_STEP) as i64).clamp(0, self.w020_guide.len() as i64 - 1) as usize;
+        let mut i = self.w020_guide[cell] as usize;
+        while i + 1 < n && self.w020[i + 1] <= w020 {
+            i += 1;
+        }
+        while i > 0 && self.w020[i] > w020 {
+            i -= 1;
+        }
+        let i = i.min(n - 2);
         (i, ((w020 - self.w020[i]) / (self.w020[i + 1] - self.w020[i])).clamp(0.0, 1.0))
     }
 
-    /// The radius (λN) at quantile `a` of grid entry `k` (uniform in area within an interval).
+    /// The radius (λN) at quantile `a` of defocus `w020`: each bracketing grid entry's radius
+    /// interpolated between its two inverse-table nodes, then linearly in W020.
     #[inline]
-    fn quantile(&self, k: usize, a: f64) -> f64 {
-        let (j, f) = invert(self.radial_cdf(k), a);
-        let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
-        (v0 * v0 + f * (v1 * v1 - v0 * v0)).sqrt()
+    fn radius(&self, w020: f64, a: f64) -> f64 {
+        let (i, t) = self.bracket(w020);
+        let x = a * TF_NU as f64;
+        let k = (x as i64).clamp(0, TF_NU as i64 - 1) as usize;
+        let f = x - k as u32 as f64;
+        let row = |i: usize| {
+            let r = &self.inverse[i * (TF_NU + 1) + k..i * (TF_NU + 1) + k + 2];
+            let (r0, r1) = (r[0] as f64, r[1] as f64);
+            r0 + f * (r1 - r0)
+        };
+        (1.0 - t) * row(i) + t * row(i + 1)
     }
 
     /// An offset (units of λN) from the PSF at defocus `w020` (clamped to the tables) for sample
@@ -521,17 +575,50 @@ impl ThroughFocus {
     /// two would have; the offset is continuous in W020, so a sensor point's offset does not
     /// jump where W020 varies across the image), angle 2πb.
     pub fn sample(&self, w020: f64, a: f64, b: f64) -> (f64, f64) {
-        let (i, t) = self.bracket(w020);
-        let v = (1.0 - t) * self.quantile(i, a) + t * self.quantile(i + 1, a);
-        let (s, c) = (2.0 * std::f64::consts::PI * b).sin_cos();
+        let v = self.radius(w020, a);
+        let (s, c) = sin_cos_turn(b);
         (v * c, v * s)
     }
 
     /// Radius (λN) holding the fraction `q` of the PSF at defocus `w020`, as [`sample`](Self::sample)
     /// draws it (the ground truth's encircled-energy radii about the PSF's centre).
     pub fn ee_radius(&self, w020: f64, q: f64) -> f64 {
-        let (i, t) = self.bracket(w020);
-        (1.0 - t) * self.quantile(i, q) + t * self.quantile(i + 1, q)
+        self.radius(w020, q)
+    }
+}
+
+/// The radius (λN) at quantile `u` of a radial CDF at v_k = k · TF_DV (uniform in area within
+/// an interval): the exact inversion behind [`ThroughFocus`]'s inverse table.
+fn quantile_of(cdf: &[f64], u: f64) -> f64 {
+    let (j, f) = invert(cdf, u);
+    let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
+    (v0 * v0 + f * (v1 * v1 - v0 * v0)).sqrt()
+}
+
+/// (sin 2πb, cos 2πb) for b ∈ [0, 1), the through-focus offset's angle: the quadrant q = ⌊4b⌋
+/// by exact swaps and signs, the angle φ = (4b − q)·π/2 inside it folded to ≤ π/4 (φ > π/4 as
+/// π/2 − φ) for the polynomial [`crate::sampling::sin_cos_quarter`] (4b, 4b − q and 1 − f are
+/// exact). Within a few ulps of libm's sincos (tested), which cost ≈ 130 instructions a call
+/// here (44 per camera sample of `cards_zemax`, callgrind): libm reduces any argument in
+/// extended precision, which a turn in [0, 1) does not need.
+#[inline]
+pub(crate) fn sin_cos_turn(b: f64) -> (f64, f64) {
+    use crate::sampling::sin_cos_quarter;
+    use std::f64::consts::FRAC_PI_2;
+    let t = 4.0 * b;
+    let q = (t as usize).min(3);
+    let f = t - q as f64;
+    let (s, c) = if f <= 0.5 {
+        sin_cos_quarter(FRAC_PI_2 * f)
+    } else {
+        let (s, c) = sin_cos_quarter(FRAC_PI_2 * (1.0 - f));
+        (c, s)
+    };
+    match q {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
     }
 }
 
@@ -665,7 +752,7 @@ impl WaveOptics {
     /// The channel of PSF sample dimension `a`: with three wavelengths c = ⌊3a⌋ and `a` rescaled
     /// for reuse (channel `Some(c)`); with one, channel 0 and `a` unchanged (channel `None`).
     #[inline]
-    fn pick_channel(&self, a: f64) -> (Option<u8>, usize, f64) {
+    pub(crate) fn pick_channel(&self, a: f64) -> (Option<u8>, usize, f64) {
         if self.wavelengths_mm.len() == 3 {
             let t = 3.0 * a;
             let c = (t.floor() as usize).min(2);
@@ -709,6 +796,75 @@ mod tests {
                 assert_eq!(invert_guided(cdf, v, COL_GUIDE, |g| cg[g] as usize), invert(cdf, v), "row {r}, v = {v}");
             }
         }
+    }
+
+    /// The through-focus lookups: the guided W020 bracket returns exactly partition_point's
+    /// answer on a dense sweep, the grid points themselves, the ends and beyond; the inverse
+    /// table's radii are the exact quantiles at its nodes and within 1/TF_NU in CDF between
+    /// them, at every entry of a Z11 table.
+    #[test]
+    fn through_focus_lookups_match_the_tables() {
+        let z = ZernikeTerm::new(11, 0.3);
+        let tf = ThroughFocus::new(&|r| z.eval(r, 0.0).0, &tf_j0_table());
+        let n = tf.w020.len();
+        let plain_bracket = |w: f64| {
+            let w = w.clamp(-TF_MAX_W020, TF_MAX_W020);
+            tf.w020.partition_point(|&g| g <= w).clamp(1, n - 1) - 1
+        };
+        let mut ws: Vec<f64> = (0..200_000).map(|i| -25.0 + 50.0 * ((i as f64 * 0.618_033_988_749_895) % 1.0)).collect();
+        ws.extend(tf.w020.iter().copied());
+        ws.extend(tf.w020.iter().map(|w| w - 1e-15));
+        ws.extend(tf.w020.iter().map(|w| w + 1e-15));
+        ws.extend([-TF_MAX_W020, TF_MAX_W020, 0.0, -0.0, 1e300, -1e300]);
+        for &w in &ws {
+            assert_eq!(tf.bracket(w).0, plain_bracket(w), "w020 = {w}");
+        }
+        // The inverse table: its nodes are the exact quantiles, and an interpolated radius's
+        // exact CDF value (continuous: uniform in area inside an interval) is within 1/TF_NU of
+        // its quantile (plus the f32 rounding of the nodes, ≤ 1e-6 in CDF here).
+        let cdf_at = |cdf: &[f64], v: f64| {
+            let j = ((v / TF_DV) as usize).min(TF_NV - 1);
+            let (v0, v1) = (j as f64 * TF_DV, (j + 1) as f64 * TF_DV);
+            cdf[j] + (cdf[j + 1] - cdf[j]) * ((v * v - v0 * v0) / (v1 * v1 - v0 * v0)).clamp(0.0, 1.0)
+        };
+        let us: Vec<f64> = (0..4000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).chain([0.0, 1.0 - f64::EPSILON]).collect();
+        let mut worst = 0.0f64;
+        for (k, &w) in tf.w020.iter().enumerate() {
+            let cdf = tf.radial_cdf(k);
+            for j in (0..=TF_NU).step_by(97) {
+                let exact = quantile_of(cdf, j as f64 / TF_NU as f64);
+                assert!((tf.inverse[k * (TF_NU + 1) + j] as f64 - exact).abs() <= 1e-6 * exact.max(1.0), "entry {k}, node {j}");
+            }
+            for &u in &us {
+                worst = worst.max((cdf_at(cdf, tf.ee_radius(w, u)) - u).abs());
+            }
+        }
+        eprintln!("inverse table: worst |CDF(radius(u)) − u| = {worst:.2e} (bound 1/TF_NU = {:.2e})", 1.0 / TF_NU as f64);
+        assert!(worst <= 1.0 / TF_NU as f64 + 1e-6, "{worst}");
+    }
+
+    /// The turn's sine and cosine agree with libm's to 1e-15 (≈ 4 ulps of 1: the two round the
+    /// angle differently, 2πb against (4b − q)·π/2, each ≤ 4.4e-16 in argument) on a dense set of
+    /// b in [0, 1), the quadrant edges and the folds at π/4 included, and are exact at the
+    /// quadrant edges' zeros.
+    #[test]
+    fn sin_cos_turn_matches_libm() {
+        let mut bs: Vec<f64> = (0..1_000_000).map(|i| (i as f64 * 0.618_033_988_749_895) % 1.0).collect();
+        for k in 0..8 {
+            let e = k as f64 / 8.0;
+            bs.extend([e, e + 1e-17, (e - 1e-16).max(0.0)]);
+        }
+        bs.push(1.0 - f64::EPSILON / 2.0);
+        let mut worst = 0.0f64;
+        for &b in &bs {
+            let (s, c) = sin_cos_turn(b);
+            let (s0, c0) = (2.0 * std::f64::consts::PI * b).sin_cos();
+            worst = worst.max((s - s0).abs()).max((c - c0).abs());
+        }
+        eprintln!("sin_cos_turn: worst |Δ| against libm {worst:.2e}");
+        assert!(worst < 1e-15, "{worst}");
+        assert_eq!(sin_cos_turn(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos_turn(0.25), (1.0, -0.0));
     }
 
     /// J0 against its integral J0(x) = (1/π) ∫₀^π cos(x sin t) dt (trapezoid on the periodic
