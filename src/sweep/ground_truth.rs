@@ -40,7 +40,8 @@ pub struct GroundTruth {
 pub fn blur_diameter_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose, cap_mm: f64) -> f64 {
     let n = sensor.normal();
     let t = sensor.pivot();
-    let mut pts = [[0.0f64; 2]; RIM_POINTS];
+    // Sensor coordinates of the rim's images, x and y apart so the pair loop below vectorises.
+    let (mut xs, mut ys) = ([0.0f64; RIM_POINTS], [0.0f64; RIM_POINTS]);
     let m = rim.len().min(RIM_POINTS);
     for (i, r) in rim.iter().take(m).enumerate() {
         // The line r + s·δ through X' (δ valid for X' at infinity too).
@@ -54,15 +55,36 @@ pub fn blur_diameter_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose, cap
         if !q.is_finite() {
             return cap_mm;
         }
-        pts[i] = [q.x, q.y];
+        xs[i] = q.x;
+        ys[i] = q.y;
     }
-    let mut best = 0.0f64;
-    for i in 0..m {
-        for j in i + 1..m {
-            let d = (pts[i][0] - pts[j][0]).powi(2) + (pts[i][1] - pts[j][1]).powi(2);
-            best = best.max(d);
+    // The largest squared distance over all pairs. Unused slots repeat point 0, so they add
+    // only distances already in the set. Every unordered pair {i, i + o mod 32} is visited for
+    // the offsets o = 1..=16, as (i, i + o) over all 32 i at once (the doubled arrays make that
+    // slice contiguous): fixed trip counts and one running maximum per i, which the compiler
+    // vectorises (the plain i < j double loop took ≈ 10 k instructions per pixel, most of the
+    // ground truth, README "Speed"). Every point is finite, so no d is NaN, (a − b)² and
+    // (b − a)² are the same bits and a maximum does not depend on the order it is taken in:
+    // the result is the double loop's, bit for bit (tests/sweep_stack.rs).
+    for k in m.max(1)..RIM_POINTS {
+        xs[k] = xs[0];
+        ys[k] = ys[0];
+    }
+    let (mut xs2, mut ys2) = ([0.0f64; 2 * RIM_POINTS], [0.0f64; 2 * RIM_POINTS]);
+    xs2[..RIM_POINTS].copy_from_slice(&xs);
+    xs2[RIM_POINTS..].copy_from_slice(&xs);
+    ys2[..RIM_POINTS].copy_from_slice(&ys);
+    ys2[RIM_POINTS..].copy_from_slice(&ys);
+    let mut acc = [0.0f64; RIM_POINTS];
+    for o in 1..=RIM_POINTS / 2 {
+        let (xo, yo) = (&xs2[o..o + RIM_POINTS], &ys2[o..o + RIM_POINTS]);
+        for i in 0..RIM_POINTS {
+            let (dx, dy) = (xs[i] - xo[i], ys[i] - yo[i]);
+            let d = dx * dx + dy * dy;
+            acc[i] = if d > acc[i] { d } else { acc[i] };
         }
     }
+    let best = acc.iter().fold(0.0f64, |b, &a| if a > b { a } else { b });
     best.sqrt().min(cap_mm)
 }
 

@@ -180,6 +180,11 @@ impl SweepPlan {
     /// What determines an image of this plan taken with camera `cam`: with the render settings
     /// for rendered images, without them for ground truth (which is not sampled).
     pub fn fingerprint(&self, cam: &CameraDesc, rendered: bool) -> ImageFingerprint {
+        self.fingerprint_with(cam, rendered.then_some(&self.render))
+    }
+    /// [`fingerprint`](Self::fingerprint) with the render settings `render` (the pinhole
+    /// reference's differ from the frames' by [`pinhole_render`](Self::pinhole_render)).
+    pub fn fingerprint_with(&self, cam: &CameraDesc, render: Option<&RenderConfig>) -> ImageFingerprint {
         let camera = serde_json::to_value(cam).unwrap_or(serde_json::Value::Null);
         ImageFingerprint {
             software: format!("tiltlens {}", env!("CARGO_PKG_VERSION")),
@@ -187,8 +192,8 @@ impl SweepPlan {
             camera: json_fingerprint(&camera),
             sensor_px: [cam.grid.width_px, cam.grid.height_px],
             sensor_scale: cam.sensor_scale,
-            render: rendered.then(|| {
-                let mut v = pixel_settings(&self.render);
+            render: render.map(|r| {
+                let mut v = pixel_settings(r);
                 // The exposure changes the PNG previews (never the EXRs of a dataset).
                 if let (Some(o), Some(e)) = (v.as_object_mut(), &self.exposure) {
                     o.insert("png_exposure_ev100".into(), json!(e.ev100));
@@ -201,6 +206,15 @@ impl SweepPlan {
     /// stack (no per-frame auto exposure), so the previews of a sweep stay comparable.
     pub fn png_scale(&self) -> f64 {
         self.exposure.as_ref().map_or(1.0, |e| e.scale())
+    }
+    /// The pinhole reference's render settings: the frames', with `sweep.pinhole_spp` when
+    /// given (then it is the spp cap of an adaptive render too).
+    pub fn pinhole_render(&self) -> RenderConfig {
+        let mut r = self.render.clone();
+        if let Some(n) = self.spec.pinhole_spp {
+            r.driver.spp = n;
+        }
+        r
     }
     /// The pinhole reference's camera (the reference pose with a zero-diameter aperture).
     pub fn pinhole_camera(&self) -> CameraDesc {

@@ -122,5 +122,8 @@ pub(super) fn gt_state(plan: &SweepPlan, path: &Path, cam: &CameraDesc) -> OnDis
 
 pub(super) fn pinhole_state(plan: &SweepPlan, out_dir: &Path) -> OnDisk {
     let exr = out_dir.join("reference_pinhole.exr");
-    image_state(plan, exr_size(&exr), &exr.with_extension("json"), &plan.pinhole_camera(), true)
+    let want = (plan.base.grid.width_px, plan.base.grid.height_px);
+    let size = exr_size(&exr);
+    let side = read_sidecar(&exr.with_extension("json"));
+    on_disk(size.is_some(), size == Some(want), side.as_ref(), &plan.fingerprint_with(&plan.pinhole_camera(), Some(&plan.pinhole_render())))
 }

@@ -58,6 +58,66 @@ pub struct SweepReport {
     pub complete: bool,
     pub contact_sheet: Option<PathBuf>,
     pub elapsed_s: f64,
+    /// Where this run's time went, by phase (README "Speed", the full-resolution stack).
+    pub phases: PhaseTimes,
+}
+
+/// Wall-clock and process-CPU seconds spent in one kind of step, and how many steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct PhaseTime {
+    pub count: usize,
+    pub wall_s: f64,
+    /// User + system CPU of the whole process (all threads) over the step; `None` where
+    /// `/proc/self/stat` cannot be read (not Linux).
+    pub cpu_s: Option<f64>,
+}
+
+/// [`PhaseTime`] of each phase of a sweep run. CPU time is the firmer figure on a shared
+/// machine (wall time counts other processes' turns); both include the phase's own threads.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PhaseTimes {
+    /// Scene load (textures decoded), plan, survey of the output directory.
+    pub load: PhaseTime,
+    /// The BVH build (once per run, on first need).
+    pub accel: PhaseTime,
+    /// The frames' renders (the sampling loop only).
+    pub frame_render: PhaseTime,
+    /// The frames' PNG preview, JSON sidecar and EXR (compression included).
+    pub frame_write: PhaseTime,
+    pub pinhole_render: PhaseTime,
+    pub pinhole_write: PhaseTime,
+    /// Ground truth of the frames and of the reference pose, computed and written.
+    pub ground_truth: PhaseTime,
+    /// Manifest and contact sheet.
+    pub finish: PhaseTime,
+}
+
+/// Process CPU seconds (user + system, all threads) from `/proc/self/stat` (fields 14 and 15,
+/// in USER_HZ = 100 ticks per second, the fixed Linux ABI value).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) is parenthesised and may hold spaces: count from after it.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let (u, s) = (f.get(11)?.parse::<u64>().ok()?, f.get(12)?.parse::<u64>().ok()?);
+    Some((u + s) as f64 / 100.0)
+}
+
+/// The start of a timed step: [`Mark::add_to`] adds its wall and CPU time to a phase.
+struct Mark(Instant, Option<f64>);
+
+impl Mark {
+    fn now() -> Self {
+        Mark(Instant::now(), process_cpu_s())
+    }
+    fn add_to(&self, p: &mut PhaseTime) {
+        p.count += 1;
+        p.wall_s += self.0.elapsed().as_secs_f64();
+        p.cpu_s = match (self.1, process_cpu_s()) {
+            (Some(a), Some(b)) => Some(p.cpu_s.unwrap_or(0.0) + (b - a)),
+            _ => None,
+        };
+    }
 }
 
 /// Parse `A..B` (A ≤ k < B), or a single index `A` (= `A..A+1`).
@@ -79,7 +139,7 @@ pub fn parse_frames(s: &str) -> Result<(usize, usize)> {
 }
 
 
-fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: &crate::render::RenderResult) -> serde_json::Value {
+fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, render: &crate::settings::RenderConfig, result: &crate::render::RenderResult) -> serde_json::Value {
     json!({
         "software": dataset::Software::this(),
         "scene": plan.scene_path.display().to_string(),
@@ -91,29 +151,42 @@ fn sidecar(plan: &SweepPlan, what: serde_json::Value, cam: &CameraDesc, result: 
         // readable here and not only through the fingerprint's hash.
         "optics": cam.optics,
         "render": render_summary(result),
-        "fingerprint": plan.fingerprint(cam, true),
+        "fingerprint": plan.fingerprint_with(cam, Some(render)),
         "png_exposure": { "mode": if plan.exposure.is_some() { "manual" } else { "none" }, "scale": plan.png_scale() },
     })
 }
 
-/// Render one image (frame or pinhole) and write PNG, JSON and — last — the EXR.
+/// One image (frame or pinhole) to render with `render` and write (PNG, JSON, EXR).
+struct ImageJob<'a> {
+    cam: &'a CameraDesc,
+    render: &'a crate::settings::RenderConfig,
+    exr: PathBuf,
+    what: serde_json::Value,
+}
+
+/// Render one image and write PNG, JSON and — last — the EXR; the render's time is added to
+/// `render_phase`, the writing's to `write_phase`. Returns the render's own elapsed seconds.
 fn render_image(
     plan: &SweepPlan,
     scene: &crate::scene::Scene,
     accel: &Accel,
-    cam: &CameraDesc,
-    exr: &Path,
-    what: serde_json::Value,
+    job: ImageJob,
     progress: bool,
+    (render_phase, write_phase): (&mut PhaseTime, &mut PhaseTime),
 ) -> Result<f64> {
-    let camera = build_camera(cam)?;
+    let exr = job.exr.as_path();
+    let m = Mark::now();
+    let camera = build_camera(job.cam)?;
     // An old sidecar must not survive beside a half-replaced image: without it the image counts
     // as missing until the new EXR (written last) is in place.
     remove_if_present(&exr.with_extension("json"))?;
-    let result = render_scene(scene, accel, &camera, &plan.render, progress)?;
+    let result = render_scene(scene, accel, &camera, job.render, progress)?;
+    m.add_to(render_phase);
+    let m = Mark::now();
     crate::output::write_png_preview(&exr.with_extension("png"), &result.film.mean_image(), plan.png_scale())?;
-    write_json(&exr.with_extension("json"), &sidecar(plan, what, cam, &result))?;
+    write_json(&exr.with_extension("json"), &sidecar(plan, job.what, job.cam, job.render, &result))?;
     write_exr(exr, &result.film, &[Layer::Depth, Layer::Variance])?;
+    m.add_to(write_phase);
     Ok(result.elapsed_s)
 }
 
@@ -215,6 +288,7 @@ impl Eta {
 /// Writes `manifest.json` every time.
 pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Result<SweepReport> {
     let start = Instant::now();
+    let load_mark = Mark::now();
     say(opts, format!("loading {}", scene_path.display()));
     let loaded = load_scene_file(scene_path)?;
     let plan = plan_sweep(&loaded, opts)?;
@@ -234,11 +308,15 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
         eta: Eta::new(&plan, &todo, opts.fuse_after),
         report: SweepReport::empty(out_dir, n, range),
     };
+    load_mark.add_to(&mut run.report.phases.load);
     run.announce(&todo, range);
     run.frames(&todo, range)?;
     run.reference_images(&todo)?;
+    let finish_mark = Mark::now();
     let mut report = finish(&plan, out_dir, run.report, opts)?;
+    finish_mark.add_to(&mut report.phases.finish);
     report.elapsed_s = start.elapsed().as_secs_f64();
+    say(opts, phase_summary(&report.phases));
     Ok(report)
 }
 
@@ -365,6 +443,7 @@ impl SweepReport {
             complete: false,
             contact_sheet: None,
             elapsed_s: 0.0,
+            phases: PhaseTimes::default(),
         }
     }
 }
@@ -381,10 +460,12 @@ struct Run<'a> {
 }
 
 /// The scene's BVH, built the first time an image needs it (a run with nothing to render never
-/// builds it).
-fn accel<'a>(slot: &'a mut Option<Accel>, scene: &crate::scene::Scene) -> Result<&'a Accel> {
+/// builds it); the build's time goes to `phase`.
+fn accel<'a>(slot: &'a mut Option<Accel>, scene: &crate::scene::Scene, phase: &mut PhaseTime) -> Result<&'a Accel> {
     if slot.is_none() {
+        let m = Mark::now();
         *slot = Some(Accel::build(scene)?);
+        m.add_to(phase);
     }
     Ok(slot.as_ref().unwrap_or_else(|| unreachable!()))
 }
@@ -413,9 +494,11 @@ impl Run<'_> {
             let cam = &plan.frames[k];
             let value = plan.spec.values[k];
             if let (Some(g), true) = (&f.ground_truth, todo.gts.contains(&k)) {
-                let acc = accel(&mut self.accel, self.scene)?;
+                let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
                 let t0 = Instant::now();
+                let m = Mark::now();
                 write_ground_truth(plan, cam, acc, &out_dir.join(g))?;
+                m.add_to(&mut self.report.phases.ground_truth);
                 self.eta.gt_s.push(t0.elapsed().as_secs_f64());
                 self.eta.gts_left -= 1;
                 self.report.ground_truth_written.push(k);
@@ -424,10 +507,12 @@ impl Run<'_> {
                 self.report.frames_skipped.push(k);
                 continue;
             }
-            let acc = accel(&mut self.accel, self.scene)?;
+            let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
             say(opts, format!("frame {k} ({}/{total} this run), {} = {value:+.4} {unit}", done_now + 1, plan.spec.kind.name()));
             let t0 = Instant::now();
-            let t = render_image(plan, self.scene, acc, cam, &out_dir.join(&f.exr), json!({ "frame": k, "value": value, "unit": unit }), !opts.quiet)?;
+            let job = ImageJob { cam, render: &plan.render, exr: out_dir.join(&f.exr), what: json!({ "frame": k, "value": value, "unit": unit }) };
+            let ph = &mut self.report.phases;
+            let t = render_image(plan, self.scene, acc, job, !opts.quiet, (&mut ph.frame_render, &mut ph.frame_write))?;
             self.eta.frame_s.push(t0.elapsed().as_secs_f64());
             self.eta.frames_left -= 1;
             done_now += 1;
@@ -442,24 +527,52 @@ impl Run<'_> {
     fn reference_images(&mut self, todo: &Todo) -> Result<()> {
         let (plan, out_dir, opts) = (self.plan, self.out_dir, self.opts);
         if todo.pinhole {
-            let acc = accel(&mut self.accel, self.scene)?;
-            say(opts, "rendering the pinhole reference (all-in-focus view of the reference pose)".into());
+            let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
+            let render = plan.pinhole_render();
+            say(opts, format!("rendering the pinhole reference (all-in-focus view of the reference pose), {} spp", render.driver.spp));
             let t0 = Instant::now();
             let what = json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": plan.spec.kind.unit() });
-            render_image(plan, self.scene, acc, &plan.pinhole_camera(), &out_dir.join("reference_pinhole.exr"), what, !opts.quiet)?;
+            let cam = plan.pinhole_camera();
+            let job = ImageJob { cam: &cam, render: &render, exr: out_dir.join("reference_pinhole.exr"), what };
+            let ph = &mut self.report.phases;
+            render_image(plan, self.scene, acc, job, !opts.quiet, (&mut ph.pinhole_render, &mut ph.pinhole_write))?;
             self.eta.pinhole_left = false;
             self.report.pinhole_rendered = true;
             say(opts, format!("pinhole reference done in {:.1} s; {}", t0.elapsed().as_secs_f64(), self.eta.say()));
         }
         if todo.reference_gt {
-            let acc = accel(&mut self.accel, self.scene)?;
+            let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
             let t0 = Instant::now();
+            let m = Mark::now();
             write_ground_truth(plan, &plan.reference, acc, &out_dir.join("ground_truth/reference.exr"))?;
+            m.add_to(&mut self.report.phases.ground_truth);
             self.eta.gts_left -= 1;
             say(opts, format!("reference ground truth done in {:.1} s", t0.elapsed().as_secs_f64()));
         }
         Ok(())
     }
+}
+
+/// The closing progress line: wall (CPU) seconds of each phase that ran.
+fn phase_summary(p: &PhaseTimes) -> String {
+    let parts: Vec<String> = [
+        ("load", &p.load),
+        ("BVH", &p.accel),
+        ("frame renders", &p.frame_render),
+        ("frame writes", &p.frame_write),
+        ("pinhole render", &p.pinhole_render),
+        ("pinhole write", &p.pinhole_write),
+        ("ground truth", &p.ground_truth),
+        ("manifest + contact sheet", &p.finish),
+    ]
+    .iter()
+    .filter(|(_, t)| t.count > 0)
+    .map(|(name, t)| match t.cpu_s {
+        Some(c) => format!("{name} {:.1} s ({c:.1} s CPU)", t.wall_s),
+        None => format!("{name} {:.1} s", t.wall_s),
+    })
+    .collect();
+    format!("time by phase, wall (CPU): {}", parts.join(", "))
 }
 
 /// The manifest (always) and the contact sheet (once every frame is there).

@@ -51,6 +51,7 @@ struct SweepToml {
     reference_mm: Option<f64>,
     registration_plane_mm: Option<f64>,
     pinhole_reference: Option<bool>,
+    pinhole_spp: Option<u32>,
     ground_truth: Option<bool>,
 }
 
@@ -77,6 +78,10 @@ pub struct SweepSpec {
     /// Registration plane (mm in front of the reference point), when given.
     pub registration_plane_mm: Option<f64>,
     pub pinhole_reference: bool,
+    /// Samples per pixel of the pinhole reference (`None`: the frames' `render.spp`). A pinhole
+    /// samples no pupil, so its only noise is the pixel footprint and the lighting; the key lets
+    /// a scene spend fewer samples on it (README "Speed", the full-resolution stack).
+    pub pinhole_spp: Option<u32>,
     pub ground_truth: bool,
 }
 
@@ -185,6 +190,13 @@ pub fn parse_sweep(value: &toml::Value, scene: &Path, cam: &CameraDesc) -> Resul
         }
         None => None,
     };
+    let pinhole_spp = match t.pinhole_spp {
+        Some(0) => return Err(bad(scene, "pinhole_spp", 0, "must be ≥ 1 (samples per pixel of the pinhole reference)")),
+        Some(_) if t.pinhole_reference != Some(true) => {
+            return Err(bad(scene, "pinhole_spp", "(given)", "goes with pinhole_reference = true"));
+        }
+        n => n,
+    };
     Ok(SweepSpec {
         kind: t.kind,
         tilt_direction,
@@ -193,6 +205,7 @@ pub fn parse_sweep(value: &toml::Value, scene: &Path, cam: &CameraDesc) -> Resul
         reference_value,
         registration_plane_mm,
         pinhole_reference: t.pinhole_reference.unwrap_or(false),
+        pinhole_spp,
         ground_truth: t.ground_truth.unwrap_or(false),
     })
 }
