@@ -18,6 +18,8 @@
 //!                               # pupil): the plane it is exact for, mm in front of the lens
 //!                               # reference point; default: the plane the untilted camera focuses
 //! pinhole_reference = true      # also render an all-in-focus pinhole image of the reference view
+//! # pinhole_spp = 16            # its samples per pixel (default: the frames' render.spp; a
+//!                               # pinhole has no pupil noise, README "Speed" measures the trade)
 //! ground_truth = true           # per-frame chief-ray depth and circle of confusion
 //! ```
 //! Frame k's lens rotation is `R_sweep(angle_k) · R_base` (the base pose is the scene's
