@@ -184,7 +184,7 @@ impl SweepPlan {
     }
     /// [`fingerprint`](Self::fingerprint) with the render settings `render` (the pinhole
     /// reference's differ from the frames' by [`pinhole_render`](Self::pinhole_render)).
-    pub fn fingerprint_with(&self, cam: &CameraDesc, render: Option<&RenderConfig>) -> ImageFingerprint {
+    pub(crate) fn fingerprint_with(&self, cam: &CameraDesc, render: Option<&RenderConfig>) -> ImageFingerprint {
         let camera = serde_json::to_value(cam).unwrap_or(serde_json::Value::Null);
         ImageFingerprint {
             software: format!("tiltlens {}", env!("CARGO_PKG_VERSION")),
