@@ -137,7 +137,9 @@ impl<'a> Integrator<'a> {
         true
     }
 
-    /// Radiance along `ray` (a camera ray), plus the first-hit auxiliary data.
+    /// Radiance along `ray` (a camera ray), plus the first-hit auxiliary data. Always inlined:
+    /// the render loop's AVX2 copy (crate::render) then compiles the path loop for AVX2 too.
+    #[inline(always)]
     pub fn li(&self, ray: &Ray, sampler: &mut PixelSampler) -> PathSample {
         let scene = self.scene;
         let mut l = Rgb::BLACK;

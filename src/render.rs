@@ -13,6 +13,11 @@
 //! counts and the error estimate, which runs sequentially in pixel order. The image is therefore
 //! bit-identical for any thread count.
 //!
+//! **Instruction sets.** Each row runs in one of two compilations of the same loop, chosen once
+//! per render: an AVX2 + FMA + BMI2 copy where the CPU has them (`render_row_avx2`), else the
+//! portable x86-64 baseline one; both compute the same values in the same order, so the image
+//! does not depend on the CPU either ([`PORTABLE_ENV`] forces the portable one).
+//!
 //! **Passes.** With a time budget or a target relative error, rendering proceeds in passes whose
 //! cumulative sample counts double: 8, 16, 32, … up to `spp` (the cap, always the last pass).
 //! After each pass the driver stops when the estimated relative error ([`Film::relative_error`])
@@ -129,6 +134,7 @@ where
     let schedule = pass_schedule(opts.spp, adaptive);
     let bar = progress_bar(progress, opts.spp as u64 * h as u64);
     let vignetted = AtomicU64::new(0);
+    let avx2 = avx2_available();
     let start = Instant::now();
 
     let mut done = 0u32;
@@ -141,43 +147,13 @@ where
         bar.set_message(format!("pass {} ({s1} spp)", k + 1));
         pool.install(|| {
             film.pixels.par_chunks_mut(w as usize).enumerate().for_each(|(row, pixels)| {
-                let mut vig = 0u64;
-                for (col, px) in pixels.iter_mut().enumerate() {
-                    let pixel_index = row as u64 * w as u64 + col as u64;
-                    let mut sampler = PixelSampler::new(opts.sampler, pixel_index, s0 as u64, opts.seed);
-                    // Through focus: the scene's depth along the pixel centre's chief ray, once
-                    // per pixel and pass (a trace per sample made the card scene's diffraction
-                    // render 1.4x slower, README; the depth is taken as constant over a pixel).
-                    let depth = match camera.probes_depth() {
-                        true => camera.chief_ray(col as f64 + 0.5, row as f64 + 0.5).map(|(o, d)| probe(o, d).unwrap_or(f64::INFINITY)),
-                        false => None,
-                    };
-                    for s in s0..s1 {
-                        sampler.start_sample(s as u64);
-                        let (jx, jy) = sampler.next_2d();
-                        let (pu, pv) = sampler.next_2d();
-                        // Diffraction takes two more camera dimensions (crate::psf).
-                        let ray = if camera.samples_psf() {
-                            let psf = sampler.next_2d();
-                            camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
-                        } else {
-                            camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
-                        };
-                        match ray {
-                            Some(ray) => {
-                                let mut sample = li(&ray, &mut sampler);
-                                if let Some(c) = ray.channel {
-                                    sample.rgb = crate::psf::select_channel(sample.rgb, c);
-                                }
-                                px.add_sample(ray.weight, &sample);
-                            }
-                            None => {
-                                px.add_vignetted();
-                                vig += 1;
-                            }
-                        }
-                    }
-                }
+                let rows = RowJob { camera, opts, li: &li, probe: &probe, row, s0, s1 };
+                let vig = match avx2 {
+                    // SAFETY: `avx2` is true only when the CPU reports every feature it enables.
+                    #[cfg(target_arch = "x86_64")]
+                    true => unsafe { render_row_avx2(&rows, pixels) },
+                    _ => render_row(&rows, pixels),
+                };
                 vignetted.fetch_add(vig, Ordering::Relaxed);
                 bar.inc((s1 - s0) as u64);
             });
@@ -219,4 +195,104 @@ where
         invalid_samples,
         threads: pool.current_num_threads(),
     })
+}
+
+/// One row's work of a pass: what [`render_row`] needs besides the row's pixels.
+struct RowJob<'a, F, P> {
+    camera: &'a PupilCamera,
+    opts: &'a DriverConfig,
+    li: &'a F,
+    probe: &'a P,
+    row: usize,
+    s0: u32,
+    s1: u32,
+}
+
+/// Set (to anything) in the environment, this forces the portable render loop on CPUs that have
+/// AVX2: the check that both give the same bytes (tests/sweep_stack.rs) and A/B timings.
+pub const PORTABLE_ENV: &str = "TILTLENS_RENDER_PORTABLE";
+
+/// Whether [`render_row_avx2`] runs (checked once per render): the CPU has what it enables and
+/// [`PORTABLE_ENV`] is not set.
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::env::var_os(PORTABLE_ENV).is_none()
+            && std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma")
+            && std::is_x86_feature_detected!("bmi2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`render_row`] compiled for AVX2 + FMA + BMI2, with what is inlined into it: the sampler, the
+/// camera ray, the integrator's path loop (`Integrator::li` is always inlined), the film; calls
+/// that stay out of line (traversal, which has its own AVX2 kernel, lights, textures, BSDFs)
+/// run their portable code. Rust never fuses a multiply and an add unless asked (`mul_add`,
+/// correctly rounded either way) and never reorders float operations, so the values are the
+/// portable loop's bit for bit; only the instructions differ (callgrind: 1787 → ≈ 1570 per
+/// camera sample on the card scene, README "Speed").
+///
+/// # Safety
+/// The CPU must support avx2, fma and bmi2 ([`avx2_available`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2")]
+unsafe fn render_row_avx2<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
+where
+    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
+{
+    render_row(job, pixels)
+}
+
+/// Samples s0..s1 of every pixel of one row (see the module docs); returns the vignetted count.
+#[inline(always)]
+fn render_row<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
+where
+    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
+{
+    let RowJob { camera, opts, li, probe, row, s0, s1 } = *job;
+    let w = camera.grid().width_px;
+    let mut vig = 0u64;
+    for (col, px) in pixels.iter_mut().enumerate() {
+        let pixel_index = row as u64 * w as u64 + col as u64;
+        let mut sampler = PixelSampler::new(opts.sampler, pixel_index, s0 as u64, opts.seed);
+        // Through focus: the scene's depth along the pixel centre's chief ray, once
+        // per pixel and pass (a trace per sample made the card scene's diffraction
+        // render 1.4x slower, README; the depth is taken as constant over a pixel).
+        let depth = match camera.probes_depth() {
+            true => camera.chief_ray(col as f64 + 0.5, row as f64 + 0.5).map(|(o, d)| probe(o, d).unwrap_or(f64::INFINITY)),
+            false => None,
+        };
+        for s in s0..s1 {
+            sampler.start_sample(s as u64);
+            let (jx, jy) = sampler.next_2d();
+            let (pu, pv) = sampler.next_2d();
+            // Diffraction takes two more camera dimensions (crate::psf).
+            let ray = if camera.samples_psf() {
+                let psf = sampler.next_2d();
+                camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
+            } else {
+                camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
+            };
+            match ray {
+                Some(ray) => {
+                    let mut sample = li(&ray, &mut sampler);
+                    if let Some(c) = ray.channel {
+                        sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                    }
+                    px.add_sample(ray.weight, &sample);
+                }
+                None => {
+                    px.add_vignetted();
+                    vig += 1;
+                }
+            }
+        }
+    }
+    vig
 }

@@ -2,7 +2,8 @@
 //! full-resolution stack): the ground truth's blur diameter against the plain all-pairs loop it
 //! replaced, bit for bit; `sweep.pinhole_spp` (the pinhole reference's own sample count: parsed,
 //! refused when meaningless, rendered, fingerprinted so a resume notices a change); the per-phase
-//! times a sweep run reports.
+//! times a sweep run reports. And the render loop's AVX2 copy (crate::render), which made the
+//! frames cheaper: its images are the portable loop's, byte for byte, at 1 and 2 threads.
 
 use glam::{DVec3, DVec4};
 use std::path::{Path, PathBuf};
@@ -182,4 +183,44 @@ fn sweep_report_times_every_phase_it_ran() {
     // A resumed run renders nothing and says so in its phases.
     let again = run_sweep(&p, &dir.path().join("out"), &SweepOptions { quiet: true, ..Default::default() }).unwrap();
     assert_eq!((again.phases.frame_render.count, again.phases.ground_truth.count, again.phases.accel.count), (0, 0, 0));
+}
+
+/// Render `scene` with the binary at `spp` and `threads`, the portable loop forced or not; the
+/// EXR's bytes.
+fn render_bytes(dir: &Path, scene: &Path, spp: u32, threads: u32, portable: bool) -> Vec<u8> {
+    let out = dir.join(format!("r_{}_{threads}_{portable}.exr", scene.file_stem().unwrap().to_string_lossy()));
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_tiltlens"));
+    cmd.arg("render").arg(scene).arg("-o").arg(&out).args(["--spp", &spp.to_string(), "--threads", &threads.to_string(), "--quiet", "--force"]);
+    cmd.env_remove(tiltlens::render::PORTABLE_ENV);
+    if portable {
+        cmd.env(tiltlens::render::PORTABLE_ENV, "1");
+    }
+    let st = cmd.output().unwrap();
+    assert!(st.status.success(), "{}: {}", scene.display(), String::from_utf8_lossy(&st.stderr));
+    std::fs::read(&out).unwrap()
+}
+
+/// The AVX2 loop and the portable one give the same bytes, at 1 and at 2 threads, on scenes that
+/// take every path of the loop and the integrator: the card frame (textures, directional light,
+/// irradiance weights), the PBR / environment-map / area-light examples (BSDF sampling, MIS,
+/// roulette, alpha), a wave-optics camera (the PSF path of the loop). On a CPU without AVX2 both
+/// runs take the portable loop and the test checks determinism only.
+#[test]
+fn avx2_render_loop_gives_the_portable_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let listed = |d: &str| -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(root().join(d)).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+        v.sort();
+        v
+    };
+    let mut scenes: Vec<(PathBuf, u32)> = ["scenes/tests/cards_small.toml", "scenes/tests/render_determinism.toml"].iter().map(|s| (root().join(s), 4)).collect();
+    scenes.extend(listed("scenes/examples").into_iter().chain(listed("scenes/crosscheck")).map(|p| (p, 4)));
+    // Diffraction + aberrations (the PSF dimensions of the loop), one sample: 845 x 700.
+    scenes.push((root().join("scenes/cards/cards_zemax.toml"), 1));
+    assert!(scenes.len() >= 10, "{scenes:?}");
+    for (scene, spp) in &scenes {
+        let base = render_bytes(dir.path(), scene, *spp, 2, true);
+        assert_eq!(render_bytes(dir.path(), scene, *spp, 2, false), base, "{}: AVX2 loop against portable, 2 threads", scene.display());
+        assert_eq!(render_bytes(dir.path(), scene, *spp, 1, false), base, "{}: AVX2 loop at 1 thread against portable at 2", scene.display());
+    }
 }

@@ -447,7 +447,7 @@ impl PupilCamera {
     /// Same ray and weight as [`ray_in_camera`](Self::ray_in_camera) mapped to world space, but
     /// evaluated through per-camera affine maps (see `FastMaps`): the fields of the camera are
     /// read at construction, so build a new camera after changing them.
-    #[inline]
+    #[inline(always)]
     ///
     /// With `[camera.optics]` the aperture shape and aberrations apply; diffraction needs the two
     /// PSF dimensions of [`generate_ray_psf`](Self::generate_ray_psf) (without them the PSF
