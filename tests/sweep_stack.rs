@@ -201,10 +201,11 @@ fn render_bytes(dir: &Path, scene: &Path, spp: u32, threads: u32, portable: bool
 }
 
 /// The AVX2 loop and the portable one give the same bytes, at 1 and at 2 threads, on scenes that
-/// take every path of the loop and the integrator: the card frame (textures, directional light,
-/// irradiance weights), the PBR / environment-map / area-light examples (BSDF sampling, MIS,
-/// roulette, alpha), a wave-optics camera (the PSF path of the loop). On a CPU without AVX2 both
-/// runs take the portable loop and the test checks determinism only.
+/// take the paths of the loop and the integrator: the card frames (textures, directional light,
+/// irradiance weights), the crosscheck scenes (an area light with indirect bounces: BSDF
+/// sampling, MIS, roulette; point and spot lights; a textured glTF), the examples, and a
+/// wave-optics camera (the PSF path of the loop). On a CPU without AVX2 both runs take the
+/// portable loop and the test checks determinism only.
 #[test]
 fn avx2_render_loop_gives_the_portable_bytes() {
     let dir = tempfile::tempdir().unwrap();
