@@ -110,8 +110,8 @@ fn ideal_lens_traced_ground_truth_and_homography_equal_the_pupil_model() {
     let (pt, pp) = (plan_sweep(&lt, &SweepOptions::default()).unwrap(), plan_sweep(&lp, &SweepOptions::default()).unwrap());
     let accel = Accel::build(&lt.scene).unwrap();
     for k in 0..pt.frames.len() {
-        let gt = ground_truth(&pt.frames[k], &accel).unwrap();
-        let gp = ground_truth(&with_model(&pt.frames[k], CameraModel::Pupil), &accel).unwrap();
+        let gt = ground_truth(&pt.frames[k], &lt.scene, &accel).unwrap();
+        let gp = ground_truth(&with_model(&pt.frames[k], CameraModel::Pupil), &lt.scene, &accel).unwrap();
         assert!(gt.traced.is_some() && gp.traced.is_none());
         let info = &gt.traced.as_ref().unwrap().info;
         assert_eq!((info.no_chief_ray_pixels, info.chief_ray_vignetted_pixels, info.blur_nan_pixels), (0, 0, 0), "frame {k}");
@@ -308,9 +308,9 @@ fn double_gauss_ground_truth_follows_the_forward_trace() {
     let desc = lt.camera_desc.clone();
     let accel = Accel::build(&lt.scene).unwrap();
     let t0 = std::time::Instant::now();
-    let gt = ground_truth(&desc, &accel).unwrap();
+    let gt = ground_truth(&desc, &lt.scene, &accel).unwrap();
     let t_gt = t0.elapsed().as_secs_f64();
-    let gp = ground_truth(&with_model(&desc, CameraModel::Pupil), &accel).unwrap();
+    let gp = ground_truth(&with_model(&desc, CameraModel::Pupil), &lt.scene, &accel).unwrap();
     let rms = &gt.traced.as_ref().unwrap().rms_px;
     println!("traced ground truth of {DG_W} x {DG_H} px: {t_gt:.2} s; {:?}", gt.traced.as_ref().unwrap().info.blur_table_rays);
     let row = (DG_H / 2) as usize;
@@ -455,4 +455,51 @@ ground_truth = true
     assert!(r2.frames_rendered.is_empty() && r2.ground_truth_written.is_empty(), "{r2:?}");
     let fr = tiltlens::sweep::fuse_dataset(&out, None, &FuseOptions::default()).unwrap();
     println!("{fr:?}");
+}
+
+/// The ground truth's depth is the first surface the camera sees (the frames' `Z` and the
+/// through-focus probe pass alpha masks the same way, `Integrator::first_visible_distance`):
+/// a fully transparent alpha-masked quad (alpha 0, mode Mask) in front of the whole scene
+/// leaves both models' layers exactly as they were (the pass-through adds the two distances:
+/// measured identical on every pixel, asserted within 1e-3 mm / 1e-4 px for the f32 sum). The
+/// control: the same quad opaque must move the depth of every pixel to the quad's (so the
+/// test can fail: before this change the ground truth ignored alpha and gave the quad's depth).
+#[test]
+fn ground_truth_depth_passes_alpha_masks_as_the_camera_does() {
+    use tiltlens::scene::{AlphaMode, Material, Triangle};
+    let dir = tempfile::tempdir().unwrap();
+    for model in ["pupil", "traced"] {
+        let l = load(dir.path(), &format!("{model}.toml"), &paper_scene(model));
+        let desc = &plan_sweep(&l, &SweepOptions::default()).unwrap().frames[0];
+        let plain = ground_truth(desc, &l.scene, &Accel::build(&l.scene).unwrap()).unwrap();
+        for (mode, alpha) in [(AlphaMode::Mask, 0.0), (AlphaMode::Opaque, 1.0)] {
+            let mut s = l.scene.clone();
+            s.materials.push(Material { name: "front".into(), base_color: [0.5; 3], two_sided: true, alpha_mode: mode, alpha, ..Default::default() });
+            let m = (s.materials.len() - 1) as u32;
+            let b = s.positions.len() as u32;
+            for (x, y) in [(-2000.0f32, -2000.0f32), (2000.0, -2000.0), (2000.0, 2000.0), (-2000.0, 2000.0)] {
+                s.push_vertex(glam::Vec3::new(x, y, -400.0), Some(glam::Vec3::Z), None);
+            }
+            s.triangles.push(Triangle { v: [b, b + 1, b + 2], material: m });
+            s.triangles.push(Triangle { v: [b, b + 2, b + 3], material: m });
+            let gt = ground_truth(desc, &s, &Accel::build(&s).unwrap()).unwrap();
+            let mut moved = 0usize;
+            for (k, (&a, &z)) in plain.depth_mm.iter().zip(&gt.depth_mm).enumerate() {
+                if !a.is_finite() {
+                    continue;
+                }
+                match mode {
+                    AlphaMode::Mask => {
+                        assert!((a - z).abs() <= 1e-3, "{model}: pixel {k}: depth {z} through the transparent mask, {a} without it");
+                        assert!((plain.coc_px[k] - gt.coc_px[k]).abs() <= 1e-4, "{model}: pixel {k}: coc {} vs {}", gt.coc_px[k], plain.coc_px[k]);
+                    }
+                    _ => moved += usize::from(z < 500.0 && a > 500.0),
+                }
+            }
+            if mode == AlphaMode::Opaque {
+                let hits = plain.depth_mm.iter().filter(|z| z.is_finite()).count();
+                assert_eq!(moved, hits, "{model}: the opaque control quad must hide every hit pixel");
+            }
+        }
+    }
 }

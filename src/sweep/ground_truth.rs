@@ -17,6 +17,9 @@
 //! (`coc_traced_px`, `rms_traced_px`, in [`GroundTruth::traced`]).
 
 use crate::accel::{Accel, Ray};
+use crate::integrator::Integrator;
+use crate::scene::Scene;
+use crate::settings::IntegratorConfig;
 use crate::dataset::{COC_MISS, DEPTH_MISS};
 use crate::error::Result;
 use crate::optics::imaging::{chief_ray_for_sensor_point, collineation, pupil_centres};
@@ -116,10 +119,15 @@ pub fn exit_pupil_rim(desc: &CameraDesc, pose: &LensPose) -> Vec<DVec3> {
         .collect()
 }
 
-/// Compute the ground truth of a camera pose against a scene's BVH.
-pub fn ground_truth(desc: &CameraDesc, accel: &Accel) -> Result<GroundTruth> {
+/// Compute the ground truth of a camera pose against a scene and its BVH. The depth is that of
+/// the first surface the camera sees: alpha-masked texels are passed as the renderer's camera
+/// rays pass them ([`Integrator::first_visible_distance`], the through-focus probe's rule), so
+/// the layer agrees with the frames' own `Z`.
+pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<GroundTruth> {
+    let integrator = Integrator::new(scene, accel, IntegratorConfig::default());
+    let visible = |r: &Ray| integrator.first_visible_distance(r);
     if let Some(lens) = super::traced_truth::TracedLens::new(desc)? {
-        let (depth_mm, coc_px, rms_px, info) = super::traced_truth::traced_layers(&lens, accel);
+        let (depth_mm, coc_px, rms_px, info) = super::traced_truth::traced_layers(&lens, &visible);
         return Ok(GroundTruth { width: desc.grid.width_px, height: desc.grid.height_px, depth_mm, coc_px, traced: Some(TracedGroundTruth { rms_px, info }) });
     }
     let pose = LensPose { rotation: desc.lens_pose.rotation("camera.lens.rotation")? };
@@ -140,8 +148,8 @@ pub fn ground_truth(desc: &CameraDesc, accel: &Accel) -> Result<GroundTruth> {
             let Ok((e, d)) = chief_ray_for_sensor_point(&desc.lens, &pose, &sensor, s.x, s.y) else { continue };
             let o = world.transform_point3(e);
             let dir = world.transform_vector3(d).normalize();
-            let Some(hit) = accel.intersect(&Ray::new(o.as_vec3(), dir.as_vec3())) else { continue };
-            let t = hit.t as f64;
+            let Some(t) = visible(&Ray::new(o.as_vec3(), dir.as_vec3())) else { continue };
+            let t = t as f64;
             drow[col] = t as f32;
             if pinhole {
                 crow[col] = 0.0;

@@ -192,9 +192,9 @@ fn render_image(
 
 /// Write a ground-truth EXR and then its sidecar (`.json`, the fingerprint): a ground truth
 /// without its sidecar counts as missing, so a run killed between the two redoes it.
-fn write_ground_truth(plan: &SweepPlan, cam: &CameraDesc, accel: &Accel, path: &Path) -> Result<()> {
+fn write_ground_truth(plan: &SweepPlan, cam: &CameraDesc, scene: &crate::scene::Scene, accel: &Accel, path: &Path) -> Result<()> {
     remove_if_present(&path.with_extension("json"))?;
-    let gt = ground_truth(cam, accel)?;
+    let gt = ground_truth(cam, scene, accel)?;
     // A traced frame's blur layers carry their own names (crate::sweep::traced_truth).
     match &gt.traced {
         None => dataset::write_exr_channels(path, gt.width, gt.height, &[(dataset::GT_DEPTH_CHANNEL, &gt.depth_mm), (dataset::GT_COC_CHANNEL, &gt.coc_px)])?,
@@ -504,7 +504,7 @@ impl Run<'_> {
                 let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
                 let t0 = Instant::now();
                 let m = Mark::now();
-                write_ground_truth(plan, cam, acc, &out_dir.join(g))?;
+                write_ground_truth(plan, cam, self.scene, acc, &out_dir.join(g))?;
                 m.add_to(&mut self.report.phases.ground_truth);
                 self.eta.gt_s.push(t0.elapsed().as_secs_f64());
                 self.eta.gts_left -= 1;
@@ -551,7 +551,7 @@ impl Run<'_> {
             let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
             let t0 = Instant::now();
             let m = Mark::now();
-            write_ground_truth(plan, &plan.reference, acc, &out_dir.join("ground_truth/reference.exr"))?;
+            write_ground_truth(plan, &plan.reference, self.scene, acc, &out_dir.join("ground_truth/reference.exr"))?;
             m.add_to(&mut self.report.phases.ground_truth);
             self.eta.gts_left -= 1;
             say(opts, format!("reference ground truth done in {:.1} s", t0.elapsed().as_secs_f64()));

@@ -53,7 +53,7 @@
 //! and its residual (RMS, max, pixels) is the distortion change it cannot model. The sweep uses
 //! it for registration and fusion of traced frames and records the pupil model's map beside it.
 
-use crate::accel::{Accel, Ray as BvhRay};
+use crate::accel::Ray as BvhRay;
 use crate::camera::desc::CameraDesc;
 use crate::dataset::{TracedHomographyFit, COC_MISS, DEPTH_MISS};
 use crate::error::{Error, Result};
@@ -457,7 +457,8 @@ pub struct TracedGroundTruthInfo {
 pub const TRACED_GT_DESCRIPTION: &str = "traced-prescription ground truth (model = \"traced\"): Z = distance (mm) along the pixel centre's real chief ray (aimed through the stop centre, traced surface by surface) from where it crosses the paraxial entrance-pupil plane to the first surface, +inf on a miss, NaN where no real chief ray exists; coc_traced_px = the whole traced spot's extent (largest distance between two landing points of rays from the visible point through a pupil grid and along the rim of the passing region, every aperture clipping) on this frame's sensor, pixels; rms_traced_px = the RMS radius of that spot about its centroid, pixels; both -1 on a miss and NaN where no ray passes or no chief ray exists; tabulated at 9 x 7 image positions x 64 depths (+ the pupil model's focus) keyed by the pupil model's signed defocus and interpolated; chief rays aimed exactly every 8 px and interpolated (src/sweep/traced_truth.rs)";
 
 /// The ground truth of a traced frame (module docs): (depth mm, coc_traced px, rms_traced px, info).
-pub fn traced_layers(lens: &TracedLens, accel: &Accel) -> (Vec<f32>, Vec<f32>, Vec<f32>, TracedGroundTruthInfo) {
+/// `visible`: the distance to the first surface the camera sees along a ray (crate::sweep::ground_truth).
+pub fn traced_layers(lens: &TracedLens, visible: &(dyn Fn(&BvhRay) -> Option<f32> + Sync)) -> (Vec<f32>, Vec<f32>, Vec<f32>, TracedGroundTruthInfo) {
     let grid = lens.grid;
     let (w, h) = (grid.width_px as usize, grid.height_px as usize);
     let (cols, rows) = (lattice(grid.width_px, CHIEF_NODE_STEP_PX), lattice(grid.height_px, CHIEF_NODE_STEP_PX));
@@ -471,8 +472,8 @@ pub fn traced_layers(lens: &TracedLens, accel: &Accel) -> (Vec<f32>, Vec<f32>, V
                 return (f32::NAN, None);
             };
             let (o, d) = lens.world_ray(&c);
-            match accel.intersect(&BvhRay::new(o.as_vec3(), d.as_vec3())) {
-                Some(hit) => (hit.t, Some(c)),
+            match visible(&BvhRay::new(o.as_vec3(), d.as_vec3())) {
+                Some(t) => (t, Some(c)),
                 None => (DEPTH_MISS, Some(c)),
             }
         })
