@@ -9,8 +9,10 @@
 //!   with `offset_ray_origin` as the integrator does;
 //! - `shadow`: from every primary hit to a random point of the area light (any-hit).
 //!
-//! Traversals, same tree and rays: `bvh8_avx2` (the default), `bvh8_scalar`, `cwbvh_avx2` (the
-//! traversal before it), `obvhs_stock` (obvhs's own `ray_traverse`, closest hit only). Rays are
+//! Traversals, same rays: `bvh8_avx2` (the default), `bvh8_scalar` (both on the default build,
+//! our own collapse), `cwbvh_avx2` (the traversal before it), `obvhs_stock` (obvhs's own
+//! `ray_traverse`, closest hit only) (both on obvhs's CWBVH) and `bvh8_cwbvh_tree` (the default
+//! traversal on the decoded CWBVH: the tree-quality comparison; `TREE` prints both SAH costs). Rays are
 //! split into 1024-ray chunks over a pool of `--threads` threads (default 2). One timed pass per
 //! traversal per round after a warm-up pass; rounds interleave the traversals.
 //!
@@ -154,14 +156,14 @@ fn read_files(dir: &Path) -> (Scene, Vec<(&'static str, Vec<Ray>)>) {
 }
 
 /// One pass over a ray set; a separate non-inlined function per (set, traversal) so that
-/// callgrind reports each one's inclusive instruction count (`trace_set_K`, K = 4 · set +
+/// callgrind reports each one's inclusive instruction count (`trace_set_K`, K = 5 · set +
 /// traversal).
 macro_rules! trace_sets {
     ($($name:ident = $k:literal),*) => {
         $(
             #[inline(never)]
             fn $name(rays: &[Ray], f: &(dyn Fn(&Ray) -> f32 + Sync)) -> f32 {
-                // The opaque K keeps the twelve bodies distinct (identical ones are merged).
+                // The opaque K keeps the fifteen bodies distinct (identical ones are merged).
                 rays.iter().map(f).sum::<f32>() + std::hint::black_box($k as f32) * 0.0
             }
         )*
@@ -170,7 +172,8 @@ macro_rules! trace_sets {
 }
 trace_sets!(
     trace_set_0 = 0, trace_set_1 = 1, trace_set_2 = 2, trace_set_3 = 3, trace_set_4 = 4, trace_set_5 = 5,
-    trace_set_6 = 6, trace_set_7 = 7, trace_set_8 = 8, trace_set_9 = 9, trace_set_10 = 10, trace_set_11 = 11
+    trace_set_6 = 6, trace_set_7 = 7, trace_set_8 = 8, trace_set_9 = 9, trace_set_10 = 10, trace_set_11 = 11,
+    trace_set_12 = 12, trace_set_13 = 13, trace_set_14 = 14
 );
 
 fn write_f32s(path: &Path, header: &[u32], data: impl Iterator<Item = [u32; 8]>) {
@@ -249,6 +252,9 @@ fn main() {
     build_s.sort_by(f64::total_cmp);
     let build_median = build_s[build_s.len() / 2];
     let mut old = pool.install(|| Accel::build_for_comparison(&scene, BuildQuality::default()).unwrap());
+    // The pre-issue-13 tree (obvhs's CWBVH, decoded) under the default traversal: the tree-quality
+    // comparison with our own collapse (`Accel::build`), same kernel.
+    let old_tree = pool.install(|| Accel::build_for_comparison(&scene, BuildQuality::default()).unwrap());
     old.set_traversal(Traversal::Cwbvh).unwrap();
     let mut scalar = pool.install(|| Accel::build(&scene).unwrap());
     scalar.force_scalar_node_test();
@@ -256,7 +262,13 @@ fn main() {
     let nodes = accel.node_count();
     // The CWBVH traversal's structure: 80-byte nodes + obvhs's primitive index list, same
     // triangle data and id map (48 + 4 bytes per triangle).
-    let old_bytes = nodes * 80 + n * 4 + n * (48 + 4);
+    let old_bytes = old_tree.node_count() * 80 + n * 4 + n * (48 + 4);
+    println!(
+        "TREE collapse: nodes {nodes} sah {:.2}; decoded cwbvh: nodes {} sah {:.2}",
+        accel.sah_cost(),
+        old_tree.node_count(),
+        old_tree.sah_cost()
+    );
     println!(
         "BUILD triangles {n} nodes {nodes} build_s_median {:.3} ({:.2} M triangles/s, {} threads) bytes_per_triangle bvh8 {:.1} cwbvh {:.1}",
         build_median,
@@ -290,16 +302,18 @@ fn main() {
             tracers.push(("bvh8_avx2", Box::new(|r: &Ray| accel.occluded(r) as u32 as f32)));
             tracers.push(("bvh8_scalar", Box::new(|r: &Ray| scalar.occluded(r) as u32 as f32)));
             tracers.push(("cwbvh_avx2", Box::new(|r: &Ray| old.occluded(r) as u32 as f32)));
+            tracers.push(("bvh8_cwbvh_tree", Box::new(|r: &Ray| old_tree.occluded(r) as u32 as f32)));
         } else {
             tracers.push(("bvh8_avx2", Box::new(|r: &Ray| accel.intersect(r).map_or(0.0, |h| h.t))));
             tracers.push(("bvh8_scalar", Box::new(|r: &Ray| scalar.intersect(r).map_or(0.0, |h| h.t))));
             tracers.push(("cwbvh_avx2", Box::new(|r: &Ray| old.intersect(r).map_or(0.0, |h| h.t))));
             tracers.push(("obvhs_stock", Box::new(|r: &Ray| old.intersect_stock(&stock, r).map_or(0.0, |h| h.0))));
+            tracers.push(("bvh8_cwbvh_tree", Box::new(|r: &Ray| old_tree.intersect(r).map_or(0.0, |h| h.t))));
         }
         if count_mode {
             for (k, (tname, f)) in tracers.iter().enumerate() {
                 let f = f.as_ref();
-                let key = 4 * si + k;
+                let key = 5 * si + k;
                 let s = TRACE_SETS[key](rays, f);
                 println!("COUNT {tname} {name} trace_set_{key} {} rays (checksum {s})", rays.len());
             }

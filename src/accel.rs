@@ -35,6 +35,7 @@ use obvhs::cwbvh::node::CwBvhNode;
 use obvhs::cwbvh::CwBvh;
 use obvhs::BvhBuildParams;
 
+mod build;
 mod bvh8;
 
 /// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
@@ -364,11 +365,28 @@ impl std::hash::Hasher for KeyHasher {
 /// Which triangles go into the BVH: all but zero-area ones and exact duplicates (same positions
 /// in the same cyclic order, i.e. the same winding; a flipped copy is kept). Deterministic:
 /// the first of a set of duplicates (lowest scene index) is kept.
+///
+/// The duplicate set is an open-addressing table of 8-byte entries (32 hash bits, triangle
+/// number; linear probing, load ≤ 2/3) whose keys are re-read from the scene on a tag match:
+/// 13 bytes per triangle at 1e7 triangles, where a `HashSet` of the 36-byte keys took 62
+/// (hashbrown rounds to a power of two of 37-byte buckets), then the largest item of the peak
+/// before the tree exists (README "Speed", memory budget).
 fn kept_triangles(scene: &Scene) -> (Vec<u32>, DroppedTriangles) {
+    use std::hash::{Hash, Hasher};
     let mut dropped = DroppedTriangles::default();
-    let mut seen: std::collections::HashSet<[[u32; 3]; 3], std::hash::BuildHasherDefault<KeyHasher>> =
-        std::collections::HashSet::with_capacity_and_hasher(scene.triangles.len(), Default::default());
-    let mut kept = Vec::with_capacity(scene.triangles.len());
+    let n = scene.triangles.len();
+    let key = |i: usize| {
+        let p = scene.triangles[i].v.map(|v| scene.positions[v as usize]);
+        let bits = p.map(|q| [q.x.to_bits(), q.y.to_bits(), q.z.to_bits()]);
+        // Canonical cyclic rotation (smallest vertex first) keeps the winding.
+        let r = (0..3).min_by_key(|&k| bits[k]).unwrap_or(0);
+        [bits[r], bits[(r + 1) % 3], bits[(r + 2) % 3]]
+    };
+    const EMPTY: u64 = u64::MAX;
+    let cap = (n + n / 2).next_power_of_two().max(16);
+    let mask = cap - 1;
+    let mut table = vec![EMPTY; cap];
+    let mut kept = Vec::with_capacity(n);
     for (i, t) in scene.triangles.iter().enumerate() {
         let p = t.v.map(|v| scene.positions[v as usize]);
         // The edges as the intersection test stores them (f32), crossed exactly in f64.
@@ -377,15 +395,26 @@ fn kept_triangles(scene: &Scene) -> (Vec<u32>, DroppedTriangles) {
             dropped.degenerate += 1;
             continue;
         }
-        let bits = p.map(|q| [q.x.to_bits(), q.y.to_bits(), q.z.to_bits()]);
-        // Canonical cyclic rotation (smallest vertex first) keeps the winding.
-        let r = (0..3).min_by_key(|&k| bits[k]).unwrap_or(0);
-        let key = [bits[r], bits[(r + 1) % 3], bits[(r + 2) % 3]];
-        if !seen.insert(key) {
-            dropped.duplicate += 1;
-            continue;
+        let k = key(i);
+        let mut h = KeyHasher::default();
+        k.hash(&mut h);
+        let h = h.finish();
+        let tag = h >> 32;
+        let mut slot = h as usize & mask;
+        loop {
+            let e = table[slot];
+            if e == EMPTY {
+                // i < MAX_TRIANGLES < u32::MAX, so an entry is never EMPTY.
+                table[slot] = (tag << 32) | i as u64;
+                kept.push(i as u32);
+                break;
+            }
+            if e >> 32 == tag && key((e & 0xffff_ffff) as usize) == k {
+                dropped.duplicate += 1;
+                break;
+            }
+            slot = (slot + 1) & mask;
         }
-        kept.push(i as u32);
     }
     (kept, dropped)
 }
@@ -481,13 +510,7 @@ fn build_cwbvh(scene: &Scene, kept: &[u32], quality: BuildQuality) -> CwBvh {
         let mut core_time = std::time::Duration::default();
         return obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, params, &mut core_time);
     }
-    let boxes: Vec<TriBox> = kept
-        .iter()
-        .map(|&i| {
-            let b = obvhs::aabb::Aabb::from_points(&corners(i));
-            TriBox { lo: b.min.into(), hi: b.max.into() }
-        })
-        .collect();
+    let boxes: Vec<TriBox> = kept.iter().map(|&i| build::tri_box(scene, i)).collect();
     let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
         params.ploc_search_distance,
         &boxes,
@@ -545,27 +568,42 @@ impl Accel {
                 dropped,
             });
         }
-        let mut bvh = build_cwbvh(scene, &kept, quality);
-        // Reorder once: leaf primitive ids index BVH order. The CWBVH's own copy of the map is
-        // taken (not copied) and rewritten in place to scene numbering: `tri_ids` is it.
-        let mut tri_ids = std::mem::take(&mut bvh.primitive_indices);
-        for k in tri_ids.iter_mut() {
-            *k = kept[*k as usize];
-        }
-        drop(kept);
-        if tri_ids.len() > bvh8::MAX_TRIANGLES {
+        if kept.len() > bvh8::MAX_TRIANGLES {
             return Err(Error::invalid(
                 "scene.triangles",
-                format!("{} triangles", tri_ids.len()),
+                format!("{} triangles", kept.len()),
                 format!("at most {} triangles fit the BVH's leaf index", bvh8::MAX_TRIANGLES),
             ));
         }
-        let mut nodes = bvh8::decode(&bvh);
-        nodes.shrink_to_fit();
-        // The compressed tree goes before the triangle data is made, so the two never coexist.
-        let bvh = if keep_cwbvh { Some(bvh) } else { None };
+        let params = quality.params();
+        let (bvh, nodes, tri_ids) = if keep_cwbvh || params.pre_split {
+            // obvhs's CWBVH, decoded (the comparison build, and `Slow`'s pre-split triangles).
+            let mut bvh = build_cwbvh(scene, &kept, quality);
+            // Leaf primitive ids index BVH order. The CWBVH's own copy of the map is taken (not
+            // copied) and rewritten in place to scene numbering: `tri_ids` is it.
+            let mut tri_ids = std::mem::take(&mut bvh.primitive_indices);
+            for k in tri_ids.iter_mut() {
+                *k = kept[*k as usize];
+            }
+            drop(kept);
+            let mut nodes = bvh8::decode(&bvh);
+            nodes.shrink_to_fit();
+            // The compressed tree goes before the triangle data is made, so the two never coexist.
+            (if keep_cwbvh { Some(bvh) } else { None }, nodes, tri_ids)
+        } else {
+            let (nodes, tri_ids) = build::build_bvh8(scene, kept, &params);
+            build::release_freed_memory();
+            (None, nodes, tri_ids)
+        };
         let tris = tri_ids.iter().map(|&i| tri_data(scene, i as usize)).collect();
         Ok(Accel { bvh, nodes, traversal: Traversal::Bvh8, tris, tri_ids, node_test, triangle_count, dropped })
+    }
+
+    /// Surface-area cost of the eight-wide tree (quality figure; see `bvh8::sah_cost`).
+    // Test/bench hook, hidden from the docs: it needs the Accel's private fields, so it lives here.
+    #[doc(hidden)]
+    pub fn sah_cost(&self) -> f64 {
+        bvh8::sah_cost(&self.nodes)
     }
 
     /// Number of scene triangles.

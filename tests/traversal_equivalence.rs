@@ -6,7 +6,10 @@
 //! any-hit answer. Where hit/miss or any-hit differ, the new answer must be brute force's (the old
 //! CWBVH test misses some rays that graze a box face with a zero direction component; those are
 //! counted, `old_wrong`). The AVX2 and portable node tests of the new traversal must agree bit
-//! for bit.
+//! for bit. The default build (our own chunked BVH2 → eight-wide collapse, `Accel::build`, a
+//! different tree with different leaves) must give the same closest `t` bits and any-hit answer
+//! as the decoded CWBVH tree on every ray, another triangle only at a genuine tie
+//! (`collapse_ties`). The icosphere (81 920 triangles) is cut into two chunks.
 //!
 //! Rays: random incoherent rays, rays starting on the surfaces, and rays aimed exactly at the
 //! vertices and edge midpoints of a regular grid (exactly representable coordinates, so the
@@ -72,6 +75,9 @@ struct Tally {
     /// Rays where the old traversal's hit/miss or any-hit answer disagreed with brute force
     /// (and the new one agreed).
     old_wrong: usize,
+    /// Tie cases where the default build (our own collapse, `Accel::build`) returned another
+    /// (equally near) triangle than the decoded CWBVH tree.
+    collapse_ties: usize,
 }
 
 fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
@@ -81,10 +87,39 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
     let mut new_scalar = Accel::build_for_comparison(scene, BuildQuality::default()).unwrap();
     new_scalar.force_scalar_node_test();
     new.set_traversal(Traversal::Bvh8).unwrap();
-    let results: Vec<Result<(bool, bool, bool), String>> = rays
+    // The default build: our own chunked BVH2 → eight-wide collapse (another tree, other leaves).
+    let collapsed = Accel::build(scene).unwrap();
+    eprintln!(
+        "trees: collapsed {} nodes, SAH {:.2}; decoded CWBVH {} nodes, SAH {:.2}",
+        collapsed.node_count(),
+        collapsed.sah_cost(),
+        new.node_count(),
+        new.sah_cost()
+    );
+    let results: Vec<Result<(bool, bool, bool, bool), String>> = rays
         .par_iter()
         .map(|r| {
             let (a, b, s) = (new.intersect(r), old.intersect(r), new_scalar.intersect(r));
+            // The collapsed tree against the decoded one: the same closest t bits on every ray
+            // (both are exact), another triangle only at a genuine tie.
+            let c = collapsed.intersect(r);
+            if c.map(|h| h.t.to_bits()) != a.map(|h| h.t.to_bits()) {
+                return Err(format!("collapsed tree {c:?}, decoded CWBVH {a:?} for {r:?}"));
+            }
+            if collapsed.occluded(r) != new.occluded(r) {
+                return Err(format!("any-hit differs between the collapsed and decoded trees for {r:?}"));
+            }
+            let collapse_tie = match (c, a) {
+                (Some(x), Some(y)) if x.triangle != y.triangle => {
+                    tie_is_real(scene, r, &x)?;
+                    true
+                }
+                (Some(x), Some(y)) if (x.u.to_bits(), x.v.to_bits()) != (y.u.to_bits(), y.v.to_bits()) => {
+                    return Err(format!("barycentrics differ: collapsed {x:?} decoded {y:?}"));
+                }
+                _ => false,
+            };
+            let tally = |(h, t, w): (bool, bool, bool)| (h, t, w, collapse_tie);
             if a != s {
                 return Err(format!("AVX2 and portable node tests differ: {a:?} vs {s:?} for {r:?}"));
             }
@@ -103,10 +138,10 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
                 if a.map(|h| h.t.to_bits()) != w.map(|h| h.t.to_bits()) {
                     return Err(format!("new {a:?}, old {b:?}, brute force {w:?} for {r:?}"));
                 }
-                return Ok((a.is_some(), false, true));
+                return Ok(tally((a.is_some(), false, true)));
             }
             match (a, b) {
-                (None, None) => Ok((false, false, old_wrong_any)),
+                (None, None) => Ok(tally((false, false, old_wrong_any))),
                 (Some(x), Some(y)) => {
                     if x.t.to_bits() != y.t.to_bits() {
                         return Err(format!("t bits differ: new {x:?} old {y:?} ray {r:?}"));
@@ -115,9 +150,9 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
                         if (x.u.to_bits(), x.v.to_bits()) != (y.u.to_bits(), y.v.to_bits()) {
                             return Err(format!("barycentrics differ: new {x:?} old {y:?}"));
                         }
-                        return Ok((true, false, old_wrong_any));
+                        return Ok(tally((true, false, old_wrong_any)));
                     }
-                    tie_is_real(scene, r, &x).map(|_| (true, true, old_wrong_any))
+                    tie_is_real(scene, r, &x).map(|_| tally((true, true, old_wrong_any)))
                 }
                 _ => unreachable!("hit/miss mismatch handled above"),
             }
@@ -126,10 +161,11 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
     let errors: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
     assert!(errors.is_empty(), "{} of {} rays disagree; first: {}", errors.len(), rays.len(), errors[0]);
     let mut t = Tally { rays: rays.len(), ..Default::default() };
-    for (hit, tie, old_wrong) in results.into_iter().flatten() {
+    for (hit, tie, old_wrong, collapse_tie) in results.into_iter().flatten() {
         t.hits += hit as usize;
         t.ties += tie as usize;
         t.old_wrong += old_wrong as usize;
+        t.collapse_ties += collapse_tie as usize;
     }
     t
 }

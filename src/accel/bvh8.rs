@@ -43,10 +43,79 @@ pub(super) struct Node8 {
 }
 
 impl Node8 {
-    const EMPTY: Node8 = Node8 {
+    pub(super) const EMPTY: Node8 = Node8 {
         planes: [[f32::INFINITY; 8], [f32::INFINITY; 8], [f32::INFINITY; 8], [f32::NEG_INFINITY; 8], [f32::NEG_INFINITY; 8], [f32::NEG_INFINITY; 8]],
         child: [u32::MAX; 8],
     };
+}
+
+impl Node8 {
+    /// Fill child `slot` with the exact box `lo`..`hi` (mm), widened outwards by `pad` (per
+    /// axis) and one ulp, and its `child` word (a node index, or [`leaf_word`]). Used by our own
+    /// BVH2 collapse (`super::build`), whose boxes are the BVH2's exact f32 boxes. The slab
+    /// test's `1 + 2γ₃` covers the test's own rounding (pbrt-v4 §6.8.2); the pad covers a ray
+    /// with a zero direction component whose origin lies exactly on a box face (`0 · 1e20` is 0,
+    /// not ∞, and one ulp of a face at 0 times 1e20 is still ~0; `tests/traversal_equivalence.rs`'s
+    /// grid has 529 such rays). The collapse passes 2⁻²⁰ of the node's extent, the size of the
+    /// decode's slack (`e/4096`, e ≥ extent/255), far below anything that costs culling.
+    pub(super) fn set_slot(&mut self, slot: usize, child: u32, lo: [f32; 3], hi: [f32; 3], pad: [f32; 3]) {
+        self.child[slot] = child;
+        for k in 0..3 {
+            self.planes[k][slot] = next_float_down(lo[k] - pad[k]);
+            self.planes[3 + k][slot] = next_float_up(hi[k] + pad[k]);
+        }
+    }
+}
+
+/// The `child` word of a leaf of `count` (1..=3) triangles starting at BVH-order index `first`.
+pub(super) fn leaf_word(first: u32, count: u32) -> u32 {
+    debug_assert!((1..=3).contains(&count) && first <= FIRST_MASK);
+    LEAF | (count << COUNT_SHIFT) | first
+}
+
+/// The tree's surface-area cost (Goldsmith & Salmon 1987; MacDonald & Booth 1990) for the
+/// quality figures: Σ over nodes of A(node)·C_node + Σ over leaves of A(leaf)·n·C_tri, divided
+/// by the root's area, with C_node = 1 (one eight-wide box test) and C_tri = 1 (one triangle
+/// test). A node's area is that of the union of its children's boxes; boxes are the stored
+/// (traversal) boxes, so looser decoded boxes cost more, as they do in traversal.
+pub(super) fn sah_cost(nodes: &[Node8]) -> f64 {
+    let area = |lo: [f32; 3], hi: [f32; 3]| {
+        let d = [0, 1, 2].map(|k| (hi[k] as f64 - lo[k] as f64).max(0.0));
+        d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+    };
+    let node_box = |n: &Node8| {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for slot in 0..8 {
+            if n.child[slot] == u32::MAX {
+                continue;
+            }
+            for k in 0..3 {
+                lo[k] = lo[k].min(n.planes[k][slot]);
+                hi[k] = hi[k].max(n.planes[3 + k][slot]);
+            }
+        }
+        (lo, hi)
+    };
+    let Some(root) = nodes.first() else { return 0.0 };
+    let (rlo, rhi) = node_box(root);
+    let root_area = area(rlo, rhi);
+    if root_area <= 0.0 {
+        return 0.0;
+    }
+    let mut cost = 0.0;
+    for n in nodes {
+        let (lo, hi) = node_box(n);
+        cost += area(lo, hi);
+        for slot in 0..8 {
+            let c = n.child[slot];
+            if c != u32::MAX && c & LEAF != 0 {
+                let count = ((c & !LEAF) >> COUNT_SHIFT) as f64;
+                cost += count * area([0, 1, 2].map(|k| n.planes[k][slot]), [0, 1, 2].map(|k| n.planes[3 + k][slot]));
+            }
+        }
+    }
+    cost / root_area
 }
 
 /// Decode every CWBVH node (same indices, node 0 is the root). Child boxes are dequantised as

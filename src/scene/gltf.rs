@@ -161,7 +161,29 @@ pub fn load_gltf_with(path: &Path, transform: &LoadTransform, options: GltfOptio
     let is_glb = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("glb"));
     let max = if is_glb { limits::MAX_GLB_BYTES } else { limits::MAX_GLTF_JSON_BYTES };
     let bytes = limits::read_file_bounded(path, max, "the glTF file")?;
-    load_gltf_bytes_with(&bytes, path, transform, options, scene)
+    if !bytes.starts_with(b"glTF") {
+        return load_gltf_bytes_with(&bytes, path, transform, options, scene);
+    }
+    // GLB: the binary chunk becomes the buffer in place (the file's bytes, shifted down and
+    // truncated) instead of the copy `Gltf::from_slice` makes: at 1e7 triangles the file is 24
+    // bytes per triangle and the copy was part of the loader's peak (README "Speed", memory).
+    let (json, bin) = {
+        let glb = ::gltf::Glb::from_slice(&bytes).map_err(|e| Error::parse(path, format!("not a valid glTF file: {e}")))?;
+        let range = |c: &[u8]| {
+            let start = c.as_ptr() as usize - bytes.as_ptr() as usize;
+            start..start + c.len()
+        };
+        (range(&glb.json), glb.bin.as_deref().map(range))
+    };
+    let raw = ::gltf::Gltf::from_slice_without_validation(&bytes[json])
+        .map_err(|e| Error::parse(path, format!("not a valid glTF file: {e}")))?;
+    let blob = bin.map(|r| {
+        let mut b = bytes;
+        b.truncate(r.end);
+        b.drain(..r.start);
+        b
+    });
+    load_gltf_document(raw.document, blob, path, transform, options, scene)
 }
 
 /// [`load_gltf`] for bytes already in memory (default options).
@@ -176,7 +198,12 @@ pub fn load_gltf_bytes(bytes: &[u8], path: &Path, transform: &LoadTransform, sce
 pub(crate) fn load_gltf_bytes_with(bytes: &[u8], path: &Path, transform: &LoadTransform, options: GltfOptions, scene: &mut Scene) -> Result<GltfInfo> {
     let raw = ::gltf::Gltf::from_slice_without_validation(bytes)
         .map_err(|e| Error::parse(path, format!("not a valid glTF file: {e}")))?;
-    for ext in raw.document.extensions_required() {
+    load_gltf_document(raw.document, raw.blob, path, transform, options, scene)
+}
+
+/// [`load_gltf_bytes_with`] after the parse: the document and its GLB binary chunk.
+fn load_gltf_document(raw_document: ::gltf::Document, blob: Option<Vec<u8>>, path: &Path, transform: &LoadTransform, options: GltfOptions, scene: &mut Scene) -> Result<GltfInfo> {
+    for ext in raw_document.extensions_required() {
         if !SUPPORTED_REQUIRED_EXTENSIONS.contains(&ext) {
             return Err(Error::unsupported(
                 path,
@@ -184,9 +211,8 @@ pub(crate) fn load_gltf_bytes_with(bytes: &[u8], path: &Path, transform: &LoadTr
             ));
         }
     }
-    precheck_json(raw.document.as_json(), path)?;
-    let blob = raw.blob;
-    let document = ::gltf::Document::from_json(raw.document.into_json())
+    precheck_json(raw_document.as_json(), path)?;
+    let document = ::gltf::Document::from_json(raw_document.into_json())
         .map_err(|e| Error::parse(path, format!("invalid glTF: {e}")))?;
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let buffers = load_buffers(&document, path, &base, blob)?;
@@ -622,6 +648,8 @@ impl<'a> Loader<'a> {
                 return Err(Error::parse(self.path, format!("{label}, primitive {}: index {bad} out of range ({n} vertices)", prim.index())));
             }
             let tris = triangulate(mode, &indices);
+            // The index list is not needed past here (12 bytes per triangle at the loader's peak).
+            drop(indices);
             if tris.is_empty() {
                 continue;
             }
@@ -668,8 +696,10 @@ impl<'a> Loader<'a> {
             // Vertices to append: (file vertex, tangent). Generated tangents are per triangle
             // corner; a file vertex whose corners got different tangents (a uv seam or mirrored
             // uvs) is split into one vertex per distinct tangent, as MikkTSpace requires.
-            let (verts, tris): (Vec<VertexRef>, Vec<[u32; 3]>) = match &corner_tangents {
-                None => ((0..n).map(|k| (k, tangents.as_ref().map(|t| t[k]))).collect(), tris),
+            // Without split vertices the list is implicit (every file vertex in order): a
+            // materialised list was 32 bytes per vertex at the loader's peak.
+            let (verts, tris): (Option<Vec<VertexRef>>, Vec<[u32; 3]>) = match &corner_tangents {
+                None => (None, tris),
                 Some(ct) => {
                     let mut map: HashMap<(usize, [u32; 4]), u32> = HashMap::new();
                     let mut verts = Vec::new();
@@ -689,14 +719,24 @@ impl<'a> Loader<'a> {
                             out
                         })
                         .collect();
-                    (verts, tris)
+                    (Some(verts), tris)
                 }
             };
             let tangent_m = DMat3::from_mat4(*m);
             let handedness = if flips { -1.0 } else { 1.0 };
 
             let first = scene.positions.len() as u32;
-            for &(k, tg) in &verts {
+            let vert_count = verts.as_ref().map_or(n, Vec::len);
+            // Exact reservations: growth by doubling left up to half of each array unused.
+            scene.reserve_vertices(vert_count, normals.is_some(), uvs.is_some());
+            scene.triangles.reserve_exact(tris.len());
+            let vertex = |j: usize| -> VertexRef {
+                match &verts {
+                    Some(v) => v[j],
+                    None => (j, tangents.as_ref().map(|t| t[j])),
+                }
+            };
+            for (k, tg) in (0..vert_count).map(vertex) {
                 let p = positions[k];
                 let wp = m.transform_point3(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
                 if !wp.is_finite() {

@@ -365,6 +365,19 @@ impl Scene {
         (self.textures.len() - 1) as u32
     }
 
+    /// Reserve exactly `count` more vertices (positions, and normals / uvs where the loader has
+    /// them): a loader that knows its mesh size avoids the doubling slack of `push`.
+    pub fn reserve_vertices(&mut self, count: usize, normals: bool, uvs: bool) {
+        let want = self.positions.len() + count;
+        self.positions.reserve_exact(count);
+        if normals {
+            self.normals.reserve_exact(want.saturating_sub(self.normals.len()));
+        }
+        if uvs {
+            self.uvs.reserve_exact(want.saturating_sub(self.uvs.len()));
+        }
+    }
+
     /// Append one vertex; `normal`/`uv` may be absent. Keeps `normals`/`uvs` (and `uvs1`,
     /// `tangents`) either empty or as long as `positions` (absent ones are zero: flat / uv
     /// (0, 0) / no tangent).
