@@ -161,8 +161,7 @@ fn graft(top: &Bvh2, tops: Vec<Vec<Bvh2Node>>, word_count: usize) -> Bvh2 {
             out.push(nd);
         }
     }
-    for leaf in 0..top.nodes.len() {
-        let nd = top.nodes[leaf];
+    for (leaf, nd) in top.nodes.iter().enumerate() {
         if nd.prim_count == 0 {
             continue;
         }
