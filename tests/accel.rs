@@ -89,6 +89,21 @@ fn random_soups_match_brute_force() {
     }
 }
 
+/// The chunked build's edge: 65 537 triangles make a full chunk of 65 536 and a chunk of one
+/// triangle (a BVH2 that is a single leaf), and 200 000 make four chunks (three full, one short).
+#[test]
+fn chunked_builds_match_brute_force() {
+    let mut rng = Rng(11);
+    for (n, size) in [(65_537usize, 0.02f32), (200_000, 0.01)] {
+        let scene = soup(n, size, &mut rng);
+        let accel = Accel::build(&scene).unwrap();
+        let mut rays = random_rays(1_500, -1.5, 1.5, &mut rng);
+        rays.extend(surface_rays(&scene, 500, &mut rng));
+        let (hits, total) = check_rays(&scene, &accel, &rays);
+        assert!(hits > total / 10, "too few hits to be a meaningful test: {hits}/{total}");
+    }
+}
+
 #[test]
 fn icosphere_mesh_matches_brute_force() {
     // 20·4⁶ = 81920 triangles.
