@@ -90,7 +90,8 @@ fn random_soups_match_brute_force() {
 }
 
 /// The chunked build's edge: 65 537 triangles make a full chunk of 65 536 and a chunk of one
-/// triangle (a BVH2 that is a single leaf), and 200 000 make four chunks (three full, one short).
+/// triangle (a BVH2 that is a single leaf), and 200 000 make four chunks (three full, one short);
+/// both must build the same tree with 1, 3 and the default number of threads.
 #[test]
 fn chunked_builds_match_brute_force() {
     let mut rng = Rng(11);
@@ -101,6 +102,17 @@ fn chunked_builds_match_brute_force() {
         rays.extend(surface_rays(&scene, 500, &mut rng));
         let (hits, total) = check_rays(&scene, &accel, &rays);
         assert!(hits > total / 10, "too few hits to be a meaningful test: {hits}/{total}");
+        // The build must not depend on rayon's scheduling: one worker thread and three give the
+        // same tree (node count, SAH bits) and the same hits (triangle and barycentrics).
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let other = pool.install(|| Accel::build(&scene).unwrap());
+            assert_eq!(other.node_count(), accel.node_count(), "{threads} threads");
+            assert_eq!(other.sah_cost().to_bits(), accel.sah_cost().to_bits(), "{threads} threads");
+            for r in &rays {
+                assert_eq!(other.intersect(r), accel.intersect(r), "{threads} threads, {r:?}");
+            }
+        }
     }
 }
 
