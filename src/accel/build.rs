@@ -9,8 +9,9 @@
 //!   `median_partition`); each run gets its own PLOC + reinsertion, its BVH2 is collapsed below
 //!   its top part (nodes of more than [`TOP_TRIS`] triangles) and freed with the PLOC scratch
 //!   (~250 bytes per triangle of the chunk) before the next. The top parts are grafted below a
-//!   PLOC tree over the chunks' root boxes and that small BVH2 is collapsed last, root at
-//!   node 0, so the upper levels get the same collapse as an unchunked tree.
+//!   PLOC tree over the chunks' root boxes, that small BVH2 gets obvhs's reinsertion (which
+//!   moves subtrees across chunk borders) and is collapsed last, root at node 0, so the upper
+//!   levels get the same collapse as an unchunked tree.
 //! - **Collapse** (greedy top-down, in the spirit of Embree's BVH2 → wide collapse: open the
 //!   child of largest surface area), tuned for few, full nodes: a leaf is a subtree of
 //!   ≤ `max_leaf` (3) triangles, and a subtree's *canonical cut* is its maximal such subtrees.
@@ -83,7 +84,11 @@ pub(super) fn build_bvh8(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildPar
         params.sort_precision,
         params.search_depth_threshold,
     );
-    let graft = graft(&top, tops, words.len());
+    let mut graft = graft(&top, tops, words.len());
+    // Reinsertion over the grafted BVH2 (all its nodes as candidates: it has ~2n/256 of them)
+    // moves chunk subtrees across the chunk borders: heavy scene SAH 13.41 → 11.63 (one chunk:
+    // 11.54).
+    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut graft, 1.0, None);
     collapse(&graft, 0, &mut nodes, &mut Terminal::Subtrees { words: &words });
     nodes.shrink_to_fit();
     (nodes, kept)
