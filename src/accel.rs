@@ -1,9 +1,10 @@
-//! Ray/scene intersection: an eight-wide compressed BVH (CWBVH, Ylitie, Karras & Laine,
-//! "Efficient Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs", HPG 2017) built by
-//! `obvhs` (PLOC + reinsertion), decoded once into an uncompressed eight-wide layout and
-//! traversed nearest-first by our own loop ([`bvh8`], the default). The original CWBVH traversal
-//! stays available ([`Traversal::Cwbvh`], kept with [`Accel::build_for_comparison`]) so tests
-//! and benches compare both on the same tree.
+//! Ray/scene intersection: an uncompressed eight-wide BVH traversed nearest-first by our own loop
+//! ([`bvh8`]). The default build ([`build`]) collapses `obvhs`'s PLOC + reinsertion BVH2s
+//! straight into it, in chunks (peak memory, README "Speed"). [`Accel::build_for_comparison`]
+//! (and the pre-splitting `Slow` preset) build the previous way: obvhs's compressed wide BVH
+//! (CWBVH, Ylitie, Karras & Laine, "Efficient Incoherent Ray Traversal on GPUs Through
+//! Compressed Wide BVHs", HPG 2017) decoded into the same layout, with the CWBVH traversal
+//! ([`Traversal::Cwbvh`]) kept so tests and benches compare both on the same tree.
 //!
 //! This is the ONLY module that imports `obvhs`. Why our own traversal instead of
 //! `CwBvh::ray_traverse`:

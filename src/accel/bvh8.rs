@@ -1,5 +1,6 @@
-//! The default traversal: obvhs's CWBVH decoded once into an uncompressed eight-wide BVH
-//! (structure of arrays, f32 child boxes), traversed front to back.
+//! The default traversal: an uncompressed eight-wide BVH (structure of arrays, f32 child boxes),
+//! traversed front to back. Its nodes come from our own BVH2 collapse (`super::build`, the
+//! default build) or from obvhs's CWBVH decoded once ([`decode`], the comparison build).
 //!
 //! Why: the compressed node of Ylitie et al. (2017) is built for GPU memory bandwidth; on a CPU
 //! every visit pays for decoding it (byte → float conversion, the octant-ordered hit-mask
@@ -10,8 +11,9 @@
 //! stacked) with culling of stacked entries against the current closest hit (Wald et al.,
 //! "Embree: A Kernel Framework for Efficient CPU Ray Tracing", 2014, use the same scheme).
 //!
-//! The tree topology, leaf contents and triangle test (`super::intersect_tri`) are the CWBVH's
-//! and its module's: the same triangle gives the same `t`, `u`, `v` bits. Only the order in which
+//! With the decoded CWBVH, the tree topology, leaf contents and triangle test
+//! (`super::intersect_tri`) are the CWBVH's and its module's: the same triangle gives the same
+//! `t`, `u`, `v` bits. Only the order in which
 //! leaves are visited differs, so among triangles hit at exactly the same `t` (a ray through a
 //! shared edge or vertex) another one may be returned (`tests/accel.rs` measures how often).
 //!
