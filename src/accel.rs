@@ -1,5 +1,5 @@
 //! Ray/scene intersection: an uncompressed eight-wide BVH traversed nearest-first by our own loop
-//! ([`bvh8`]). The default build ([`build`]) collapses `obvhs`'s PLOC + reinsertion BVH2s
+//! ([`bvh8`]). The default build (`build`) collapses `obvhs`'s PLOC + reinsertion BVH2s
 //! straight into it, in chunks (peak memory, README "Speed"). [`Accel::build_for_comparison`]
 //! (and the pre-splitting `Slow` preset) build the previous way: obvhs's compressed wide BVH
 //! (CWBVH, Ylitie, Karras & Laine, "Efficient Incoherent Ray Traversal on GPUs Through
