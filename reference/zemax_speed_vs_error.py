@@ -37,6 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 from common import log, read_exr_rgb  # noqa: E402
+from speed_vs_error import interp_time  # noqa: E402  (the speed report's equal-error interpolation)
 
 SCENES = {"zemax_grade": "cards_zemax.toml", "geometric": "cards_zemax_z11_ray.toml"}
 
@@ -70,17 +71,6 @@ def render(bin_, scene, spp, seed, threads, exr):
 
 def rmse(img, ref):
     return float(np.sqrt(np.mean((img.astype(np.float64) - ref) ** 2)))
-
-
-def interp_time(points, e):
-    """log-log interpolation of time at RMSE e along [(rmse, time)], None outside the range."""
-    pts = sorted(points)
-    le = np.log([p[0] for p in pts])
-    lt = np.log([p[1] for p in pts])
-    x = math.log(e)
-    if x < le.min() - 1e-12 or x > le.max() + 1e-12:
-        return None
-    return float(np.exp(np.interp(x, le, lt)))
 
 
 def main():

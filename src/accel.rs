@@ -511,17 +511,7 @@ fn build_cwbvh(scene: &Scene, kept: &[u32], quality: BuildQuality) -> CwBvh {
         let mut core_time = std::time::Duration::default();
         return obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, params, &mut core_time);
     }
-    let boxes: Vec<TriBox> = kept.iter().map(|&i| build::tri_box(scene, i)).collect();
-    let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
-        params.ploc_search_distance,
-        &boxes,
-        (0..boxes.len() as u32).collect(),
-        params.sort_precision,
-        params.search_depth_threshold,
-    );
-    drop(boxes);
-    bvh2.uses_spatial_splits = false;
-    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
+    let bvh2 = build::chunk_bvh2(scene, kept, &params);
     obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh(&bvh2, params.max_prims_per_leaf.clamp(1, 3), true, false)
 }
 

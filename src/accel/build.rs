@@ -181,8 +181,8 @@ fn graft(top: &Bvh2, tops: Vec<Vec<Bvh2Node>>, word_count: usize) -> Bvh2 {
 }
 
 /// obvhs's BVH2 (PLOC + reinsertion, the preset's parameters) over the scene triangles `ids`;
-/// its primitive ids index `ids`. The same steps as `super::build_cwbvh`.
-fn chunk_bvh2(scene: &Scene, ids: &[u32], params: &BvhBuildParams) -> Bvh2 {
+/// its primitive ids index `ids`. Also the BVH2 of `super::build_cwbvh` (the comparison build).
+pub(super) fn chunk_bvh2(scene: &Scene, ids: &[u32], params: &BvhBuildParams) -> Bvh2 {
     let boxes: Vec<TriBox> = ids.par_iter().map(|&i| tri_box(scene, i)).collect();
     let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
         params.ploc_search_distance,

@@ -434,6 +434,15 @@ impl PupilCamera {
             x = (inv_tau - x_chief.w) * f.e0.extend(1.0) + x;
         }
         let d = line_into_scene(x, e, f.axis_world)?;
+        self.wave_ray(w, xh, (dx, dy), e, d, channel)
+    }
+
+    /// The wave-optics camera ray from its parts (both wave paths): the irradiance weight of
+    /// the sensor point against pupil point (dx, dy), times 3 for a picked colour channel (one
+    /// of three sampled), and the finiteness check.
+    #[inline(always)]
+    fn wave_ray(&self, w: &WaveOptics, xh: DVec3, (dx, dy): (f64, f64), e: DVec3, d: DVec3, channel: Option<u8>) -> Option<CameraRay> {
+        let f = &self.fast;
         let mut weight = match self.radiometry {
             Radiometry::Radiance => 1.0,
             // A smaller (polygonal) pupil passes proportionally less light.
@@ -489,17 +498,7 @@ impl PupilCamera {
             x = (inv_tau - x_chief.w) * f.e0.extend(1.0) + x;
         }
         let dir = line_into_scene(x, e, f.axis_world)?;
-        let mut weight = match self.radiometry {
-            Radiometry::Radiance => 1.0,
-            Radiometry::Irradiance => {
-                let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
-                irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)? * w.aperture.area_fraction
-            }
-        };
-        if channel.is_some() {
-            weight *= 3.0;
-        }
-        (weight.is_finite() && dir.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: dir, weight, channel })
+        self.wave_ray(w, xh, (dx, dy), e, dir, channel)
     }
 
     /// The camera ray for continuous pixel position (col, row) and a pupil sample in [0, 1)².
