@@ -401,7 +401,7 @@ impl Scene {
                     let cam = &plan_ref.frames[k];
                     let camera = build_camera(cam)?;
                     let result = tiltlens::pipeline::render_scene(scene, accel, &camera, &plan_ref.render, false)?;
-                    let gt = if gt_on { Some(tiltlens::sweep::ground_truth(cam, accel)?) } else { None };
+                    let gt = if gt_on { Some(tiltlens::sweep::ground_truth(cam, scene, accel)?) } else { None };
                     Ok((result, gt))
                 })
                 .map_err(err)?;
@@ -430,7 +430,7 @@ impl Scene {
             report(total)?;
         }
         if gt_on {
-            let g = py.detach(|| tiltlens::sweep::ground_truth(&plan.reference, accel)).map_err(err)?;
+            let g = py.detach(|| tiltlens::sweep::ground_truth(&plan.reference, scene, accel)).map_err(err)?;
             d.set_item("reference_gt_depth", f32_bytes(py, g.depth_mm))?;
             d.set_item("reference_gt_coc", f32_bytes(py, g.coc_px))?;
             d.set_item("gt_depth", f32_bytes(py, gt_depth))?;
