@@ -8,35 +8,20 @@
 use glam::{DVec3, DVec4};
 use std::path::{Path, PathBuf};
 use tiltlens::optics::{Rotation, SensorPose};
-use tiltlens::sweep::ground_truth::{blur_diameter_mm, RIM_POINTS};
+use tiltlens::sweep::ground_truth::{blur_diameter_mm, rim_images_mm, RIM_POINTS};
 use tiltlens::sweep::{run_sweep, SweepOptions};
 
 mod common;
 
-/// The blur diameter as `blur_diameter_mm` computed it before (projection of the rim, then the
-/// largest distance over all pairs i < j by the plain double loop): the reference it must equal.
+/// The blur diameter as `blur_diameter_mm` computed it before: the rim's images (the same
+/// projection, `rim_images_mm`), then the largest distance over all pairs i < j by the plain
+/// double loop: the reference the vectorised pair maximum must equal.
 fn blur_diameter_reference(xp: DVec4, rim: &[DVec3], sensor: &SensorPose, cap_mm: f64) -> f64 {
-    let n = sensor.normal();
-    let t = sensor.pivot();
-    let mut pts = [[0.0f64; 2]; RIM_POINTS];
-    let m = rim.len().min(RIM_POINTS);
-    for (i, r) in rim.iter().take(m).enumerate() {
-        let delta = xp.truncate() - xp.w * *r;
-        let den = n.dot(delta);
-        if !(den.abs() > 1e-300) {
-            return cap_mm;
-        }
-        let s = n.dot(t - *r) / den;
-        let q = sensor.sensor_from_camera(*r + delta * s);
-        if !q.is_finite() {
-            return cap_mm;
-        }
-        pts[i] = [q.x, q.y];
-    }
+    let Some((xs, ys, m)) = rim_images_mm(xp, rim, sensor) else { return cap_mm };
     let mut best = 0.0f64;
     for i in 0..m {
         for j in i + 1..m {
-            let d = (pts[i][0] - pts[j][0]).powi(2) + (pts[i][1] - pts[j][1]).powi(2);
+            let d = (xs[i] - xs[j]).powi(2) + (ys[i] - ys[j]).powi(2);
             best = best.max(d);
         }
     }

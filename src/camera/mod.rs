@@ -393,23 +393,8 @@ impl PupilCamera {
         let x_chief = f.x0 + f.x_col * col + f.x_row * row;
         // Through focus: τ of the probed point and its defocus (optical path difference, mm).
         let probe = match depth_mm {
-            Some(t) if w.through_focus() => {
-                let inv_tau = if t.is_finite() {
-                    // τ = t (d̂·D)/|D|² with d̂ = ∓D/|D| (D oriented into the scene, as
-                    // line_into_scene does, with its degenerate case): 1/τ = ∓|D|/t.
-                    let dd = x_chief.truncate() - x_chief.w * f.e0;
-                    let along = dd.dot(f.axis_world);
-                    if !(along.abs() > 1e-300) {
-                        return None;
-                    }
-                    let len = dd.length();
-                    (if along > 0.0 { -len } else { len }) / t
-                } else {
-                    0.0
-                };
-                let opd_mm = 0.5 * a * a * (inv_tau - x_chief.w) / (f.x_e.w * uh);
-                Some((inv_tau, opd_mm))
-            }
+            // A degenerate chief ray ends the sample (`?`), as in the through-focus path.
+            Some(t) if w.through_focus() => Some(self.probed_defocus(x_chief, t, uh)?),
             _ => None,
         };
         let mut exact = false;
@@ -435,6 +420,29 @@ impl PupilCamera {
         }
         let d = line_into_scene(x, e, f.axis_world)?;
         self.wave_ray(w, xh, (dx, dy), e, d, channel)
+    }
+
+    /// Through focus, for the chief-ray conjugate `x_chief` of a sensor point at pupil-to-image
+    /// distance `uh` and the probed depth `depth_mm` (∞: a miss): 1/τ of the probed point and
+    /// its defocus as an optical path difference (mm). τ = t (d̂·D)/|D|² with d̂ = ∓D/|D| (D
+    /// oriented into the scene, as `line_into_scene` does, with its degenerate case: `None`),
+    /// so 1/τ = ∓|D|/t.
+    #[inline(always)]
+    fn probed_defocus(&self, x_chief: DVec4, depth_mm: f64, uh: f64) -> Option<(f64, f64)> {
+        let f = &self.fast;
+        let a = self.exit_pupil_radius_mm;
+        let inv_tau = if depth_mm.is_finite() {
+            let dd = x_chief.truncate() - x_chief.w * f.e0;
+            let along = dd.dot(f.axis_world);
+            if !(along.abs() > 1e-300) {
+                return None;
+            }
+            let len = dd.length();
+            (if along > 0.0 { -len } else { len }) / depth_mm
+        } else {
+            0.0
+        };
+        Some((inv_tau, 0.5 * a * a * (inv_tau - x_chief.w) / (f.x_e.w * uh)))
     }
 
     /// The wave-optics camera ray from its parts (both wave paths): the irradiance weight of
@@ -472,19 +480,7 @@ impl PupilCamera {
         let uh = (xh - self.exit_pupil).dot(f.axis);
         let a = self.exit_pupil_radius_mm;
         let x_chief = f.x0 + f.x_col * col + f.x_row * row;
-        // 1/τ and the defocus, as generate_ray_wave has them.
-        let inv_tau = if depth_mm.is_finite() {
-            let dd = x_chief.truncate() - x_chief.w * f.e0;
-            let along = dd.dot(f.axis_world);
-            if !(along.abs() > 1e-300) {
-                return None;
-            }
-            let len = dd.length();
-            (if along > 0.0 { -len } else { len }) / depth_mm
-        } else {
-            0.0
-        };
-        let opd_mm = 0.5 * a * a * (inv_tau - x_chief.w) / (f.x_e.w * uh);
+        let (inv_tau, opd_mm) = self.probed_defocus(x_chief, depth_mm, uh)?;
         let (channel, c, a_rest) = w.pick_channel(psf.0);
         let lambda_mm = w.wavelengths_mm[c];
         let w020 = opd_mm / lambda_mm;

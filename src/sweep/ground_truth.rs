@@ -56,9 +56,18 @@ pub struct TracedGroundTruth {
 /// The blur (major-axis diameter in mm on the sensor) of a point X (homogeneous conjugate
 /// `xp`, in {C}) for the given exit-pupil rim points, capped at `cap_mm`.
 pub fn blur_diameter_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose, cap_mm: f64) -> f64 {
+    match rim_images_mm(xp, rim, sensor) {
+        Some((xs, ys, m)) => max_pair_distance_mm(xs, ys, m).min(cap_mm),
+        None => cap_mm,
+    }
+}
+
+/// Sensor coordinates (mm; x and y apart, so the pair loop vectorises) of the images of the
+/// first `m` ≤ [`RIM_POINTS`] rim points, seen from X: `None` when a line through X is parallel
+/// to the sensor or lands at infinity (the blur is then the cap).
+pub fn rim_images_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose) -> Option<([f64; RIM_POINTS], [f64; RIM_POINTS], usize)> {
     let n = sensor.normal();
     let t = sensor.pivot();
-    // Sensor coordinates of the rim's images, x and y apart so the pair loop below vectorises.
     let (mut xs, mut ys) = ([0.0f64; RIM_POINTS], [0.0f64; RIM_POINTS]);
     let m = rim.len().min(RIM_POINTS);
     for (i, r) in rim.iter().take(m).enumerate() {
@@ -66,24 +75,29 @@ pub fn blur_diameter_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose, cap
         let delta = xp.truncate() - xp.w * *r;
         let den = n.dot(delta);
         if !(den.abs() > 1e-300) {
-            return cap_mm;
+            return None;
         }
         let s = n.dot(t - *r) / den;
         let q = sensor.sensor_from_camera(*r + delta * s);
         if !q.is_finite() {
-            return cap_mm;
+            return None;
         }
         xs[i] = q.x;
         ys[i] = q.y;
     }
-    // The largest squared distance over all pairs. Unused slots repeat point 0, so they add
-    // only distances already in the set. Every unordered pair {i, i + o mod 32} is visited for
-    // the offsets o = 1..=16, as (i, i + o) over all 32 i at once (the doubled arrays make that
-    // slice contiguous): fixed trip counts and one running maximum per i, which the compiler
-    // vectorises (the plain i < j double loop took ≈ 10 k instructions per pixel, most of the
-    // ground truth, README "Speed"). Every point is finite, so no d is NaN, (a − b)² and
-    // (b − a)² are the same bits and a maximum does not depend on the order it is taken in:
-    // the result is the double loop's, bit for bit (tests/sweep_stack.rs).
+    Some((xs, ys, m))
+}
+
+/// The largest distance between two of the first `m` points (finite coordinates).
+///
+/// Unused slots repeat point 0, so they add only distances already in the set. Every unordered
+/// pair {i, i + o mod 32} is visited for the offsets o = 1..=16, as (i, i + o) over all 32 i at
+/// once (the doubled arrays make that slice contiguous): fixed trip counts and one running
+/// maximum per i, which the compiler vectorises (the plain i < j double loop took ≈ 10 k
+/// instructions per pixel, most of the ground truth, README "Speed"). Every point is finite, so
+/// no d is NaN, (a − b)² and (b − a)² are the same bits and a maximum does not depend on the
+/// order it is taken in: the result is the double loop's, bit for bit (tests/sweep_stack.rs).
+pub fn max_pair_distance_mm(mut xs: [f64; RIM_POINTS], mut ys: [f64; RIM_POINTS], m: usize) -> f64 {
     for k in m.max(1)..RIM_POINTS {
         xs[k] = xs[0];
         ys[k] = ys[0];
@@ -102,8 +116,7 @@ pub fn blur_diameter_mm(xp: glam::DVec4, rim: &[DVec3], sensor: &SensorPose, cap
             acc[i] = if d > acc[i] { d } else { acc[i] };
         }
     }
-    let best = acc.iter().fold(0.0f64, |b, &a| if a > b { a } else { b });
-    best.sqrt().min(cap_mm)
+    acc.iter().fold(0.0f64, |b, &a| if a > b { a } else { b }).sqrt()
 }
 
 /// The exit-pupil rim of a lens pose, in {C}.
