@@ -146,41 +146,10 @@ impl<'a> Integrator<'a> {
     /// the front depth or the back one at random, and the probe is one ray for all the
     /// pixel's samples. Without alpha materials this is exactly `accel.intersect` (same bits).
     pub fn first_visible_distance(&self, ray: &Ray) -> Option<f32> {
-        use crate::scene::{texture, transformed_uv, AlphaMode};
         if !self.any_alpha {
             return self.accel.intersect(ray).map(|h| h.t);
         }
-        let mut r = *ray;
-        let mut travelled = 0.0f32;
-        for _ in 0..MAX_ALPHA_PASSES {
-            let hit = self.accel.intersect(&r)?;
-            let mat = triangle_material(self.scene, hit.triangle);
-            let passes = match mat.alpha_mode {
-                AlphaMode::Opaque => false,
-                AlphaMode::Mask => alpha_passes(self.scene, &mat, triangle_uv(self.scene, hit.triangle, hit.u, hit.v), &r, &hit),
-                AlphaMode::Blend => {
-                    // The coverage as material::alpha_passes reads it (factor × alpha texture).
-                    let mut a = mat.alpha;
-                    if let Some(tex) = mat.alpha_texture.and_then(|i| self.scene.textures.get(i as usize)) {
-                        let uv = triangle_uv(self.scene, hit.triangle, hit.u, hit.v);
-                        a *= texture::sample(tex, transformed_uv(&mat.transforms.base_color, uv))[0];
-                    }
-                    a < 0.5
-                }
-            };
-            if !passes {
-                return Some(travelled + hit.t);
-            }
-            let Some(si) = self.surface(&r, &hit) else { return Some(travelled + hit.t) };
-            let o = spawn_ray(si.p, si.p_error, si.n_geo, r.dir).origin;
-            // The spawn point's offset (a few ulps of the hit point) is left out of the distance.
-            travelled += hit.t;
-            r = Ray { origin: o, dir: r.dir, tmin: 0.0, tmax: r.tmax - hit.t };
-            if !(r.tmax > 0.0) {
-                return None;
-            }
-        }
-        Some(travelled)
+        first_visible_distance(self.scene, self.accel, ray)
     }
 
     /// Radiance along `ray` (a camera ray), plus the first-hit auxiliary data. Always inlined:
@@ -314,4 +283,42 @@ impl<'a> Integrator<'a> {
         }
         out
     }
+}
+
+/// [`Integrator::first_visible_distance`] for any scene and BVH (the sweep's ground truth
+/// uses it without an integrator): the alpha walk, without the shortcut for scenes that have no
+/// alpha materials (there it returns the closest hit's distance too, after one material lookup).
+pub fn first_visible_distance(scene: &Scene, accel: &Accel, ray: &Ray) -> Option<f32> {
+    use crate::scene::{texture, transformed_uv, AlphaMode};
+    let mut r = *ray;
+    let mut travelled = 0.0f32;
+    for _ in 0..MAX_ALPHA_PASSES {
+        let hit = accel.intersect(&r)?;
+        let mat = triangle_material(scene, hit.triangle);
+        let passes = match mat.alpha_mode {
+            AlphaMode::Opaque => false,
+            AlphaMode::Mask => alpha_passes(scene, &mat, triangle_uv(scene, hit.triangle, hit.u, hit.v), &r, &hit),
+            AlphaMode::Blend => {
+                // The coverage as material::alpha_passes reads it (factor × alpha texture).
+                let mut a = mat.alpha;
+                if let Some(tex) = mat.alpha_texture.and_then(|i| scene.textures.get(i as usize)) {
+                    let uv = triangle_uv(scene, hit.triangle, hit.u, hit.v);
+                    a *= texture::sample(tex, transformed_uv(&mat.transforms.base_color, uv))[0];
+                }
+                a < 0.5
+            }
+        };
+        if !passes {
+            return Some(travelled + hit.t);
+        }
+        let Some(si) = material::surface(scene, &r, &hit) else { return Some(travelled + hit.t) };
+        let o = spawn_ray(si.p, si.p_error, si.n_geo, r.dir).origin;
+        // The spawn point's offset (a few ulps of the hit point) is left out of the distance.
+        travelled += hit.t;
+        r = Ray { origin: o, dir: r.dir, tmin: 0.0, tmax: r.tmax - hit.t };
+        if !(r.tmax > 0.0) {
+            return None;
+        }
+    }
+    Some(travelled)
 }

@@ -17,9 +17,8 @@
 //! (`coc_traced_px`, `rms_traced_px`, in [`GroundTruth::traced`]).
 
 use crate::accel::{Accel, Ray};
-use crate::integrator::Integrator;
+use crate::integrator::first_visible_distance;
 use crate::scene::Scene;
-use crate::settings::IntegratorConfig;
 use crate::dataset::{COC_MISS, DEPTH_MISS};
 use crate::error::Result;
 use crate::optics::imaging::{chief_ray_for_sensor_point, collineation, pupil_centres};
@@ -134,11 +133,12 @@ pub fn exit_pupil_rim(desc: &CameraDesc, pose: &LensPose) -> Vec<DVec3> {
 
 /// Compute the ground truth of a camera pose against a scene and its BVH. The depth is that of
 /// the first surface the camera sees: alpha-masked texels are passed as the renderer's camera
-/// rays pass them ([`Integrator::first_visible_distance`], the through-focus probe's rule), so
+/// rays pass them ([`crate::integrator::Integrator::first_visible_distance`], the through-focus probe's rule), so
 /// the layer agrees with the frames' own `Z`.
 pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<GroundTruth> {
-    let integrator = Integrator::new(scene, accel, IntegratorConfig::default());
-    let visible = |r: &Ray| integrator.first_visible_distance(r);
+    // (An integrator's own test, without building its light sampler.)
+    let any_alpha = scene.materials.iter().any(|m| m.has_alpha());
+    let visible = |r: &Ray| if any_alpha { first_visible_distance(scene, accel, r) } else { accel.intersect(r).map(|h| h.t) };
     if let Some(lens) = super::traced_truth::TracedLens::new(desc)? {
         let (depth_mm, coc_px, rms_px, info) = super::traced_truth::traced_layers(&lens, &visible);
         return Ok(GroundTruth { width: desc.grid.width_px, height: desc.grid.height_px, depth_mm, coc_px, traced: Some(TracedGroundTruth { rms_px, info }) });
