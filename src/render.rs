@@ -274,7 +274,14 @@ where
             let (pu, pv) = sampler.next_2d();
             // Diffraction takes two more camera dimensions (crate::psf).
             let ray = if camera.samples_psf() {
-                let psf = sampler.next_2d();
+                let (psf, (pu, pv)) = match depth {
+                    // Through focus every pupil ray of a sample meets one object point, so the
+                    // blur is the PSF offset's alone: it takes dimensions 2–3, which Sobol'
+                    // stratifies jointly with the pixel's (on 4–5 the image converged at the
+                    // Monte Carlo rate; README "Speed against error of the Zemax-grade stack").
+                    Some(_) => ((pu, pv), sampler.next_2d()),
+                    None => (sampler.next_2d(), (pu, pv)),
+                };
                 camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
             } else {
                 camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)

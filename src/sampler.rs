@@ -23,7 +23,9 @@
 //! seed, which is exactly a nested uniform scramble in base 2.
 //!
 //! Dimensions ≥ 64 and sample indices ≥ 2^32 fall back to hashed independent numbers.
-//! The camera consumes dimensions 0–3 (pixel jitter 2, pupil 2), the integrator the rest.
+//! The camera consumes dimensions 0–3 (pixel jitter 2, pupil 2), the integrator the rest; with
+//! diffraction the camera takes 0–5 (the PSF offset 4–5, or through focus 2–3 with the pupil on
+//! 4–5: `render.rs`).
 //!
 //! ## Independent
 //! Every (pixel, index, dimension, seed) is hashed to 53 random bits.
