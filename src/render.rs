@@ -2,8 +2,9 @@
 //!
 //! For every pixel (col, row) (pixel index = row · width + col) and sample index s, a
 //! [`PixelSampler`] seeded by (kind, pixel index, s, seed) draws dimensions 0–1 for the position
-//! inside the pixel (box filter) and 2–3 for the pupil; the camera turns them into a ray, and the
-//! caller's integrator `li` (which draws dimensions 4…) returns a [`PathSample`]. The film adds
+//! inside the pixel (box filter) and 2–3 for the pupil (with diffraction also 4–5 for the PSF
+//! offset, which takes 2–3 through focus, the pupil then 4–5); the camera turns them into a ray,
+//! and the caller's integrator `li` (which draws the dimensions after) returns a [`PathSample`]. The film adds
 //! `ray.weight × rgb`. A vignetted sample (no ray) adds 0 and still counts, so the estimate stays
 //! unbiased for the pixel's full area and pupil.
 //!
