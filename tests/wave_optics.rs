@@ -892,3 +892,47 @@ fn occlusion_edge_of_an_in_focus_plane_over_a_defocused_one() {
     assert!(front < THROUGH_FOCUS_BOUND, "foreground side: {front}");
     assert!(halo < 0.5, "halo {halo}");
 }
+
+/// Through focus the blur of a sample is its PSF offset's alone (every pupil ray of the sample
+/// meets one object point), so the render loop gives the offset the sampler's dimensions 2–3,
+/// which Sobol' stratifies jointly with the pixel position (0–1); on 4–5, as before, the
+/// Zemax-grade image converged at about the Monte Carlo rate (README "Speed against error of the
+/// Zemax-grade stack"). A sinusoidal plane 1000 mm in front, 3 waves of defocus + Z11 (blur ≈ 4
+/// px), 48 x 48 px of 5 µm: RMSE at 16 and 256 spp against a 4096-spp render of another seed.
+/// Monte Carlo would give a ratio of 4 (√16). Deterministic for the code (the Sobol' sampler):
+/// measured 8.04 with the offset on 2–3 and 4.47 with it on 4–5 (so the bound of 6 fails for
+/// that layout); with a checker pattern instead, 5.65 against 4.49 (not asserted).
+#[test]
+fn through_focus_render_keeps_the_sobol_stratification() {
+    use tiltlens::film::PathSample;
+    use tiltlens::render::{render_probed, RenderResult};
+    use tiltlens::settings::DriverConfig;
+    let (lens, _) = lens();
+    let us = sensor_for_defocus(3.0);
+    let sensor = SensorPose::new(lens.exit_pupil_mm + us, Rotation::IDENTITY).unwrap();
+    let optics = OpticsDesc { zernike_standard: vec![ZernikeCoefficient { noll: 11, waves: 0.126 }], ..diffraction() };
+    let cam = PupilCamera::new(lens, LensPose { rotation: Rotation::IDENTITY }, sensor, SensorGrid::new(0.005, 48, 48).unwrap(), Radiometry::Irradiance, DMat4::IDENTITY)
+        .unwrap()
+        .with_optics(&optics)
+        .unwrap();
+    assert!(cam.probes_depth());
+    // The plane's pattern: period ≈ 6 px at the sensor (1 px ≈ 0.2 mm at 1000 mm).
+    let period_mm = 1.2;
+    let li = |r: &tiltlens::camera::CameraRay, _: &mut PixelSampler| {
+        let t = (P.z - r.origin.z) / r.direction.z;
+        let q = r.origin + r.direction * t;
+        let k = 2.0 * PI / period_mm;
+        let v = 0.5 + 0.25 * ((k * q.x).sin() + (0.7 * k * q.y).cos());
+        PathSample::miss([v as f32; 3])
+    };
+    let probe = |o: DVec3, d: DVec3| Some((P.z - o.z) / d.z).filter(|t| *t > 0.0);
+    let run = |spp: u32, seed: u64| render_probed(&cam, &DriverConfig { spp, seed, ..Default::default() }, false, li, probe).unwrap();
+    let reference = run(4096, 11);
+    let rmse = |r: &RenderResult| {
+        let n = r.film.pixels.len() as f64;
+        (r.film.pixels.iter().zip(&reference.film.pixels).map(|(a, b)| (a.mean[0] - b.mean[0]).powi(2)).sum::<f64>() / n).sqrt()
+    };
+    let (e16, e256) = (rmse(&run(16, 3)), rmse(&run(256, 3)));
+    eprintln!("through-focus convergence: RMSE 16 spp {e16:.5}, 256 spp {e256:.5}, ratio {:.2} (Monte Carlo: 4)", e16 / e256);
+    assert!(e16 / e256 > 6.0, "RMSE ratio {:.2} for 16x the samples: no better than Monte Carlo", e16 / e256);
+}
