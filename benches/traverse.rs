@@ -22,7 +22,9 @@
 //! `--read DIR` takes the mesh and rays written earlier (no OBJ parse), `--limit N` N evenly
 //! strided rays of each set; `--count` traces each set once per traversal inside its own
 //! `trace_set_K` for instruction counts: run it under callgrind and read the inclusive cost of
-//! each (reference/embree/count_instructions.sh).
+//! each (reference/embree/count_instructions.sh); `--only NAME[,NAME…]` runs (times or counts) those
+//! traversals and builds only the trees they need (reference/embree/count_cache_misses.sh, A/B
+//! timings of two builds).
 //!
 //! Prints `RESULT tiltlens <traversal> <set> <Mrays/s>` lines (one per round) and the build
 //! figures; `--write DIR` also writes `mesh.bin`, `rays_<set>.bin` and `hits_<set>.bin` (the
@@ -223,6 +225,32 @@ fn write_files(dir: &Path, scene: &Scene, sets: &[(&str, Vec<Ray>)], accel: &Acc
     }
 }
 
+/// CPU time of the whole process (all threads), seconds (NaN off 64-bit Linux).
+#[cfg(not(all(target_os = "linux", target_pointer_width = "64")))]
+fn cpu_seconds() -> f64 {
+    f64::NAN
+}
+
+/// CPU time of the whole process (all threads), seconds.
+#[cfg(all(target_os = "linux", target_pointer_width = "64"))]
+fn cpu_seconds() -> f64 {
+    #[repr(C)]
+    struct Timespec {
+        sec: i64,
+        nsec: i64,
+    }
+    extern "C" {
+        fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+    }
+    const CLOCK_PROCESS_CPUTIME_ID: i32 = 2;
+    let mut ts = Timespec { sec: 0, nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec (two 64-bit fields on x86_64 Linux) through the pointer.
+    if unsafe { clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &mut ts) } != 0 {
+        return f64::NAN;
+    }
+    ts.sec as f64 + ts.nsec as f64 * 1e-9
+}
+
 fn main() {
     let threads: usize = arg("--threads").and_then(|s| s.parse().ok()).unwrap_or(2);
     let rounds: usize = arg("--rounds").and_then(|s| s.parse().ok()).unwrap_or(5);
@@ -230,6 +258,9 @@ fn main() {
     let read = arg("--read").map(PathBuf::from);
     let limit: usize = arg("--limit").and_then(|s| s.parse().ok()).unwrap_or(usize::MAX);
     let count_mode = std::env::args().any(|a| a == "--count");
+    // `--only A,B`: those traversals only.
+    let only: Option<Vec<String>> = arg("--only").map(|s| s.split(',').map(str::to_string).collect());
+    let wanted = |t: &str| only.as_ref().is_none_or(|o| o.iter().any(|x| x == t));
     let (scene, read_sets) = match &read {
         Some(dir) => {
             let (s, r) = read_files(dir);
@@ -251,12 +282,17 @@ fn main() {
     let accel = accel.unwrap();
     build_s.sort_by(f64::total_cmp);
     let build_median = build_s[build_s.len() / 2];
-    let mut old = pool.install(|| Accel::build_for_comparison(&scene, BuildQuality::default()).unwrap());
+    // With `--only NAME`, the comparison builds that NAME does not use are made from an empty
+    // scene (each full build costs minutes under valgrind).
+    let needed = |names: &[&str]| names.iter().any(|n| wanted(n));
+    let empty = Scene::default();
+    let pick = |names: &[&str]| if needed(names) { &scene } else { &empty };
+    let mut old = pool.install(|| Accel::build_for_comparison(pick(&["cwbvh_avx2", "obvhs_stock"]), BuildQuality::default()).unwrap());
     // The pre-issue-13 tree (obvhs's CWBVH, decoded) under the default traversal: the tree-quality
     // comparison with our own collapse (`Accel::build`), same kernel.
-    let old_tree = pool.install(|| Accel::build_for_comparison(&scene, BuildQuality::default()).unwrap());
+    let old_tree = pool.install(|| Accel::build_for_comparison(pick(&["bvh8_cwbvh_tree"]), BuildQuality::default()).unwrap());
     old.set_traversal(Traversal::Cwbvh).unwrap();
-    let mut scalar = pool.install(|| Accel::build(&scene).unwrap());
+    let mut scalar = pool.install(|| Accel::build(pick(&["bvh8_scalar"])).unwrap());
     scalar.force_scalar_node_test();
     let stock = old.stock_obvhs();
     let nodes = accel.node_count();
@@ -312,6 +348,9 @@ fn main() {
         }
         if count_mode {
             for (k, (tname, f)) in tracers.iter().enumerate() {
+                if !wanted(tname) {
+                    continue;
+                }
                 let f = f.as_ref();
                 let key = 5 * si + k;
                 let s = TRACE_SETS[key](rays, f);
@@ -319,17 +358,23 @@ fn main() {
             }
             continue;
         }
-        let run = |f: &(dyn Fn(&Ray) -> f32 + Sync)| -> f64 {
-            let t0 = Instant::now();
+        // (wall-clock seconds, process CPU seconds) of one pass.
+        let run = |f: &(dyn Fn(&Ray) -> f32 + Sync)| -> (f64, f64) {
+            let (t0, c0) = (Instant::now(), cpu_seconds());
             let s: f32 = pool.install(|| rays.par_chunks(CHUNK).map(|c| c.iter().map(f).sum::<f32>()).sum());
             std::hint::black_box(s);
-            t0.elapsed().as_secs_f64()
+            (t0.elapsed().as_secs_f64(), cpu_seconds() - c0)
         };
-        // Agreement of the default traversal with the old one (hit/miss and t bits).
+        tracers.retain(|(t, _)| wanted(t));
+        // Agreement of the default traversal with the old one (hit/miss and t bits; 0 when the
+        // old tree was not built, `--only`).
+        let have_old = needed(&["cwbvh_avx2", "obvhs_stock"]);
         let differ = pool.install(|| {
             rays.par_iter()
                 .filter(|r| {
-                    if any {
+                    if !have_old {
+                        false
+                    } else if any {
                         accel.occluded(r) != old.occluded(r)
                     } else {
                         accel.intersect(r).map(|h| h.t.to_bits()) != old.intersect(r).map(|h| h.t.to_bits())
@@ -344,8 +389,11 @@ fn main() {
         }
         for _ in 0..rounds {
             for (tname, f) in &tracers {
-                let s = run(f.as_ref());
+                let (s, c) = run(f.as_ref());
                 println!("RESULT tiltlens {tname} {name} {:.3}", rays.len() as f64 / s / 1e6);
+                // Per CPU second of the process: far less distorted than wall clock where other
+                // processes share the cores (the A/B figures of a loaded machine).
+                println!("CPU tiltlens {tname} {name} {:.3}", rays.len() as f64 / c / 1e6);
             }
         }
     }

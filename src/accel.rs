@@ -14,8 +14,9 @@
 //!   inverse direction, and widen the slab exit by `1 + 2γ₃` (pbrt-v4 §6.8.2) so rounding never
 //!   culls a box the ray touches.
 //! - Speed: an 8-wide AVX2 node test (all eight quantised children at once) chosen at run time,
-//!   with a portable scalar fallback; triangle data is reordered into BVH order once after the
-//!   build so leaf tests read memory linearly.
+//!   with a portable scalar fallback; triangle data is stored leaf by leaf in BVH order as
+//!   structure of arrays ([`leaf`]), with a four-lane pre-test of each leaf before the exact
+//!   scalar test, and the next children are prefetched.
 //!
 //! Triangle test: Möller–Trumbore ("Fast, Minimum Storage Ray/Triangle Intersection", 1997),
 //! double-sided, inclusive edges (u ≥ 0, v ≥ 0, u + v ≤ 1, so a ray through a shared edge hits
@@ -38,6 +39,7 @@ use obvhs::BvhBuildParams;
 
 mod build;
 mod bvh8;
+mod leaf;
 
 /// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
 /// barycentrics of the hit point (`p = (1 − u − v)·p0 + u·p1 + v·p2`).
@@ -71,7 +73,8 @@ impl BuildQuality {
     }
 }
 
-/// Triangle in intersection layout: base vertex and the two edges from it.
+/// Triangle in intersection layout: base vertex and the two edges from it (what the scalar test
+/// takes; stored as leaf-ordered SoA in [`leaf::LeafTris`]).
 #[derive(Clone, Copy, Debug)]
 struct TriData {
     v0: Vec3A,
@@ -304,9 +307,9 @@ pub struct Accel {
     /// The decoded tree (empty for an empty scene).
     nodes: Vec<bvh8::Node8>,
     traversal: Traversal,
-    /// Triangle data in BVH order (`tris[i]` is scene triangle `tri_ids[i]`).
-    tris: Vec<TriData>,
-    tri_ids: Vec<u32>,
+    /// Triangle data leaf by leaf in BVH order, and the BVH order → scene id map
+    /// (`tris.get(i)` is scene triangle `tris.scene_id(i)`).
+    tris: leaf::LeafTris,
     node_test: NodeTest,
     triangle_count: usize,
     dropped: DroppedTriangles,
@@ -552,8 +555,7 @@ impl Accel {
                 bvh: None,
                 nodes: Vec::new(),
                 traversal: Traversal::Bvh8,
-                tris: Vec::new(),
-                tri_ids: Vec::new(),
+                tris: leaf::LeafTris::default(),
                 node_test,
                 triangle_count,
                 dropped,
@@ -586,8 +588,13 @@ impl Accel {
             build::release_freed_memory();
             (None, nodes, tri_ids)
         };
-        let tris = tri_ids.iter().map(|&i| tri_data(scene, i as usize)).collect();
-        Ok(Accel { bvh, nodes, traversal: Traversal::Bvh8, tris, tri_ids, node_test, triangle_count, dropped })
+        // The id map becomes the leaf structure's (no copy); 36 + 4 bytes per triangle where
+        // the `Vec3A` triples took 48 + 4, at the build's peak (README "Speed", memory).
+        let n = tri_ids.len();
+        let tris = leaf::LeafTris::new(&nodes, tri_ids, |i| tri_data(scene, i as usize)).ok_or_else(|| {
+            Error::invalid("scene.triangles", format!("{n} triangles"), "internal: the BVH's leaves do not partition the triangles")
+        })?;
+        Ok(Accel { bvh, nodes, traversal: Traversal::Bvh8, tris, node_test, triangle_count, dropped })
     }
 
     /// Surface-area cost of the eight-wide tree (quality figure; see `bvh8::sah_cost`).
@@ -634,8 +641,7 @@ impl Accel {
     pub fn memory_bytes(&self) -> usize {
         use std::mem::size_of;
         self.nodes.len() * size_of::<bvh8::Node8>()
-            + self.tris.len() * size_of::<TriData>()
-            + self.tri_ids.len() * size_of::<u32>()
+            + self.tris.memory_bytes()
             + self.bvh.as_ref().map_or(0, |b| {
                 b.nodes.len() * size_of::<CwBvhNode>() + b.primitive_indices.len() * size_of::<u32>()
             })
@@ -693,7 +699,7 @@ impl Accel {
     fn traverse_bvh8<const ANY: bool, const AVX: bool>(&self, ray: &Ray) -> std::result::Result<Option<Hit>, ()> {
         let r = RayPre::new(ray);
         let res = bvh8::traverse::<ANY, AVX>(&self.nodes, &self.tris, &r, ray.tmax)?;
-        Ok(res.map(|(t, p, u, v)| Hit { t, triangle: self.tri_ids[p as usize], u, v }))
+        Ok(res.map(|(t, p, u, v)| Hit { t, triangle: self.tris.scene_id(p as usize), u, v }))
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -710,7 +716,7 @@ impl Accel {
     fn traverse<const ANY: bool, const AVX: bool>(&self, bvh: &CwBvh, ray: &Ray) -> std::result::Result<Option<Hit>, ()> {
         let r = RayPre::new(ray);
         let nodes = &bvh.nodes[..];
-        let tris = &self.tris[..];
+        let tris = &self.tris;
         let mut tmax = ray.tmax;
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut stack = [(0u32, 0u32); STACK_SIZE];
@@ -723,11 +729,11 @@ impl Accel {
                 tri_group.1 &= !(1u32 << b);
                 let prim = (tri_group.0 + b) as usize;
                 // SAFETY-free indexing: ids come from the BVH, which indexes `tris`.
-                if let Some((t, u, v)) = intersect_tri(&tris[prim], r.o, r.d, r.tmin, tmax) {
+                if let Some((t, u, v)) = intersect_tri(&tris.get(prim), r.o, r.d, r.tmin, tmax) {
                     tmax = t;
                     best = Some((t, prim as u32, u, v));
                     if ANY {
-                        return Ok(best.map(|(t, p, u, v)| Hit { t, triangle: self.tri_ids[p as usize], u, v }));
+                        return Ok(best.map(|(t, p, u, v)| Hit { t, triangle: tris.scene_id(p as usize), u, v }));
                     }
                 }
             }
@@ -772,17 +778,17 @@ impl Accel {
                 node_group = stack[sp];
             }
         }
-        Ok(best.map(|(t, p, u, v)| Hit { t, triangle: self.tri_ids[p as usize], u, v }))
+        Ok(best.map(|(t, p, u, v)| Hit { t, triangle: tris.scene_id(p as usize), u, v }))
     }
 
     fn brute_force_bvh_order<const ANY: bool>(&self, ray: &Ray) -> Option<Hit> {
         let r = RayPre::new(ray);
         let mut tmax = ray.tmax;
         let mut best = None;
-        for (i, tri) in self.tris.iter().enumerate() {
-            if let Some((t, u, v)) = intersect_tri(tri, r.o, r.d, r.tmin, tmax) {
+        for i in 0..self.tris.len() {
+            if let Some((t, u, v)) = intersect_tri(&self.tris.get(i), r.o, r.d, r.tmin, tmax) {
                 tmax = t;
-                best = Some(Hit { t, triangle: self.tri_ids[i], u, v });
+                best = Some(Hit { t, triangle: self.tris.scene_id(i), u, v });
                 if ANY {
                     break;
                 }
@@ -798,9 +804,8 @@ impl Accel {
     // Test/bench hook, hidden from the docs: it needs the Accel's private fields, so it lives here.
     #[doc(hidden)]
     pub fn stock_obvhs(&self) -> StockObvhs {
-        let rt = self
-            .tris
-            .iter()
+        let rt = (0..self.tris.len())
+            .map(|i| self.tris.get(i))
             .map(|t| {
                 let v0 = t.v0;
                 obvhs::rt_triangle::RtTriangle::new(v0, v0 + t.e1, v0 + t.e2)
@@ -817,7 +822,7 @@ impl Accel {
         let r = obvhs::ray::Ray::new(ray.origin.into(), ray.dir.into(), ray.tmin, ray.tmax);
         let mut hit = obvhs::ray::RayHit::none();
         if bvh.ray_traverse(r, &mut hit, |r, id| stock.rt[id].intersect(r)) {
-            Some((hit.t, self.tri_ids[hit.primitive_id as usize]))
+            Some((hit.t, self.tris.scene_id(hit.primitive_id as usize)))
         } else {
             None
         }

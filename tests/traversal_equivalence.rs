@@ -11,6 +11,14 @@
 //! as the decoded CWBVH tree on every ray, another triangle only at a genuine tie
 //! (`collapse_ties`). The icosphere (81 920 triangles) is cut into two chunks.
 //!
+//! Leaf layout (`src/accel/leaf.rs`: leaf triangles as structure of arrays, a four-lane SIMD
+//! pre-test that selects candidates for the exact scalar test): on the default build the AVX2
+//! path (SIMD node and leaf pre-test) and the portable path (no pre-test) must return the same
+//! triangle and the same `t`, `u`, `v` bits on every ray, ties included (the grid's edge and
+//! vertex rays hit two to six triangles at one `t`, often in one leaf), and the same any-hit
+//! answer; on the grid both must also give brute force's `t` bits and any-hit answer on every
+//! ray, and another triangle than brute force's only at a genuine tie.
+//!
 //! Rays: random incoherent rays, rays starting on the surfaces, and rays aimed exactly at the
 //! vertices and edge midpoints of a regular grid (exactly representable coordinates, so the
 //! hits really are on edges and vertices).
@@ -89,6 +97,9 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
     new.set_traversal(Traversal::Bvh8).unwrap();
     // The default build: our own chunked BVH2 → eight-wide collapse (another tree, other leaves).
     let collapsed = Accel::build(scene).unwrap();
+    // The same build on the portable path (no SIMD node test, no leaf pre-test).
+    let mut collapsed_scalar = Accel::build(scene).unwrap();
+    collapsed_scalar.force_scalar_node_test();
     eprintln!(
         "trees: collapsed {} nodes, SAH {:.2}; decoded CWBVH {} nodes, SAH {:.2}",
         collapsed.node_count(),
@@ -106,6 +117,15 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
             // The collapsed tree against the decoded one: the same closest t bits on every ray
             // (both are exact), another triangle only at a genuine tie.
             let c = collapsed.intersect(r);
+            // Leaf pre-test: the same bits as the portable path, triangle and barycentrics too.
+            let cs = collapsed_scalar.intersect(r);
+            let bits = |h: Option<Hit>| h.map(|h| (h.t.to_bits(), h.triangle, h.u.to_bits(), h.v.to_bits()));
+            if bits(c) != bits(cs) {
+                return Err(format!("default build: AVX2 {c:?}, portable {cs:?} for {r:?}"));
+            }
+            if collapsed.occluded(r) != collapsed_scalar.occluded(r) {
+                return Err(format!("default build: any-hit differs between AVX2 and portable for {r:?}"));
+            }
             if c.map(|h| h.t.to_bits()) != a.map(|h| h.t.to_bits()) {
                 return Err(format!("collapsed tree {c:?}, decoded CWBVH {a:?} for {r:?}"));
             }
@@ -227,6 +247,49 @@ fn grid_edges_and_vertices_same_hits_as_cwbvh() {
     eprintln!("grid edges/vertices: {t:?}");
     // Nearly every ray hits (targets lie on the grid; a few on the outer boundary).
     assert!(t.hits > t.rays * 9 / 10, "{t:?}");
+}
+
+/// The default build (leaf SoA + SIMD pre-test, and the portable path) against brute force on
+/// every grid ray: same `t` bits and any-hit answer; another triangle only at a genuine tie
+/// (counted: the grid's rays must produce ties, else the test proves nothing about them).
+#[test]
+fn grid_default_build_matches_brute_force() {
+    let mut rng = Rng(10);
+    let scene = grid_scene();
+    let rays = grid_rays(30_000, &mut rng);
+    let fast = Accel::build(&scene).unwrap();
+    let mut portable = Accel::build(&scene).unwrap();
+    portable.force_scalar_node_test();
+    let results: Vec<Result<bool, String>> = rays
+        .par_iter()
+        .map(|r| {
+            let want = intersect_brute_force(&scene, r);
+            let mut tie = false;
+            for (name, a) in [("AVX2", &fast), ("portable", &portable)] {
+                let got = a.intersect(r);
+                if got.map(|h| h.t.to_bits()) != want.map(|h| h.t.to_bits()) {
+                    return Err(format!("{name}: {got:?}, brute force {want:?} for {r:?}"));
+                }
+                if a.occluded(r) != occluded_brute_force(&scene, r) {
+                    return Err(format!("{name}: any-hit differs from brute force for {r:?}"));
+                }
+                if let (Some(g), Some(w)) = (got, want) {
+                    if g.triangle != w.triangle {
+                        tie_is_real(&scene, r, &g)?;
+                        tie = true;
+                    } else if (g.u.to_bits(), g.v.to_bits()) != (w.u.to_bits(), w.v.to_bits()) {
+                        return Err(format!("{name}: barycentrics {g:?}, brute force {w:?}"));
+                    }
+                }
+            }
+            Ok(tie)
+        })
+        .collect();
+    let errors: Vec<&String> = results.iter().filter_map(|r| r.as_ref().err()).collect();
+    assert!(errors.is_empty(), "{} of {} rays disagree; first: {}", errors.len(), rays.len(), errors[0]);
+    let ties = results.iter().filter(|r| matches!(r, Ok(true))).count();
+    eprintln!("grid, default build vs brute force: {} rays, {ties} ties", rays.len());
+    assert!(ties > rays.len() / 20, "{ties} ties in {} rays", rays.len());
 }
 
 #[test]

@@ -17,12 +17,18 @@
 //! leaves are visited differs, so among triangles hit at exactly the same `t` (a ray through a
 //! shared edge or vertex) another one may be returned (`tests/accel.rs` measures how often).
 //!
+//! Leaves: their triangles are stored leaf by leaf as structure of arrays (`super::leaf`); on
+//! the AVX2 path a four-lane pre-test of the whole leaf selects candidates and the scalar test
+//! re-tests each in leaf order (same bits as the portable path, which tests every triangle).
+//! When a node is left for its nearest child, the second and third nearest are prefetched.
+//!
 //! Box test: slabs with the ray's precomputed inverse direction, planes picked by the ray octant
 //! (so an empty slot, stored as an inverted box at ±∞, never hits), the exit distance widened by
 //! `1 + 2γ₃` (pbrt-v4 §6.8.2) exactly as the CWBVH test does. The scalar fallback computes the
 //! same operations in the same order: both give the same masks and hence the same hits.
 
-use super::{intersect_tri, RayPre, TriData, SLAB_WIDEN};
+use super::leaf::LeafTris;
+use super::{intersect_tri, RayPre, SLAB_WIDEN};
 use crate::ray::{next_float_down, next_float_up};
 use obvhs::cwbvh::CwBvh;
 use std::mem::MaybeUninit;
@@ -157,6 +163,15 @@ pub(super) fn decode(bvh: &CwBvh) -> Vec<Node8> {
         .collect()
 }
 
+/// Every leaf of the tree as (first BVH-order triangle, triangle count).
+pub(super) fn leaves(nodes: &[Node8]) -> impl Iterator<Item = (usize, usize)> + '_ {
+    nodes
+        .iter()
+        .flat_map(|n| n.child.iter())
+        .filter(|&&w| w != u32::MAX && w & LEAF != 0)
+        .map(|&w| ((w & FIRST_MASK) as usize, ((w & !LEAF) >> COUNT_SHIFT) as usize))
+}
+
 /// Per-ray constants of the eight-wide box test.
 struct Pre8 {
     o: [f32; 3],
@@ -234,11 +249,13 @@ const STACK: usize = 256;
 #[inline(always)]
 pub(super) fn traverse<const ANY: bool, const AVX: bool>(
     nodes: &[Node8],
-    tris: &[TriData],
+    tris: &LeafTris,
     r: &RayPre,
     tmax_in: f32,
 ) -> Result<Option<(f32, u32, f32, f32)>, ()> {
     let p = Pre8::new(r);
+    #[cfg(target_arch = "x86_64")]
+    let lr = super::leaf::LeafRay::new(r.o, r.d, r.tmin);
     let mut tmax = tmax_in;
     let mut best = None;
     // Uninitialised: zeroing 2 KB per ray cost ~150 instructions (a memset), more than a small
@@ -251,11 +268,20 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
         if entry & LEAF != 0 {
             let first = (entry & FIRST_MASK) as usize;
             let count = ((entry & !LEAF) >> COUNT_SHIFT) as usize;
-            #[allow(clippy::needless_range_loop)] // i is also the hit's triangle id
-            for i in first..first + count {
-                if let Some((t, u, v)) = intersect_tri(&tris[i], r.o, r.d, r.tmin, tmax) {
+            // Candidate lanes: all of them on the portable path, those passing the four-lane
+            // pre-test otherwise (a superset of the hits, see `super::leaf`); the scalar test
+            // decides, in leaf order, so both paths return the same bits.
+            let block = tris.block(first, count);
+            #[cfg(target_arch = "x86_64")]
+            let mut cand = if AVX { super::leaf::candidates_sse(block, count, &lr, tmax) } else { (1u32 << count) - 1 };
+            #[cfg(not(target_arch = "x86_64"))]
+            let mut cand = (1u32 << count) - 1;
+            while cand != 0 {
+                let j = cand.trailing_zeros() as usize;
+                cand &= cand - 1;
+                if let Some((t, u, v)) = intersect_tri(&super::leaf::lane(block, count, j), r.o, r.d, r.tmin, tmax) {
                     tmax = t;
-                    best = Some((t, i as u32, u, v));
+                    best = Some((t, (first + j) as u32, u, v));
                     if ANY {
                         return Ok(best);
                     }
@@ -293,6 +319,29 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
                 }
                 hit[j] = e;
                 k += 1;
+            }
+            // Software prefetch of the entries visited next when the nearest child's subtree is
+            // done, the second and third nearest: their lines are requested now (a node: its 224
+            // bytes, four lines; a leaf: its data's first two). Measured (README "Speed",
+            // traversal): +9 % incoherent and +5 % shadow rays per CPU second against no
+            // prefetch, coherent unchanged; prefetching every stacked entry was no better.
+            #[cfg(target_arch = "x86_64")]
+            for back in 2..=3.min(k) {
+                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+                let e = hit[k - back].0;
+                // SAFETY: prefetches never fault (and the addresses lie inside `nodes` / the leaf data).
+                unsafe {
+                    if e & LEAF == 0 {
+                        let p = nodes.as_ptr().wrapping_add(e as usize) as *const i8;
+                        for off in [0, 64, 128, 192] {
+                            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(off));
+                        }
+                    } else {
+                        let p = tris.leaf_ptr((e & FIRST_MASK) as usize) as *const i8;
+                        _mm_prefetch::<_MM_HINT_T0>(p);
+                        _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(64));
+                    }
+                }
             }
             if k > 0 {
                 if sp + k - 1 > STACK {
