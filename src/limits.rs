@@ -157,9 +157,56 @@ pub(crate) fn check_frames(key: &str, frames: u64) -> Result<()> {
     check_memory(key, format!("{frames} frames"), frames.saturating_mul(BYTES_PER_SWEEP_FRAME))
 }
 
-/// Read a whole file, refusing anything but a regular file and anything over `max_bytes`
+/// A regular file opened for reading with [`open_file_bounded`]'s checks: reading past its limit
+/// fails (a file that grows while we read it), so a caller reading it in pieces is bounded as
+/// [`read_file_bounded`] is.
+pub(crate) struct BoundedFile {
+    file: std::io::Take<std::fs::File>,
+    max: u64,
+    /// The size when opened (stat).
+    size: u64,
+    read: u64,
+    path: std::path::PathBuf,
+    what: String,
+}
+
+impl BoundedFile {
+    /// The size the file had when opened (bytes; within the limit).
+    pub(crate) fn size(&self) -> u64 {
+        self.size
+    }
+
+    /// Whether more than the limit was read (the file grew after it was opened).
+    pub(crate) fn grew(&self) -> bool {
+        self.read > self.max
+    }
+
+    /// The error for an I/O failure `e` while reading this file: "grew past the limit" when the
+    /// limit was crossed, else the read error, naming the file and what it is for.
+    pub(crate) fn error(&self, e: std::io::Error) -> Error {
+        let err = |kind: std::io::ErrorKind, msg: String| Error::io(&self.path, std::io::Error::new(kind, msg));
+        if self.read > self.max {
+            err(std::io::ErrorKind::InvalidData, format!("{} grew past the limit of {} bytes while being read", self.what, self.max))
+        } else {
+            err(e.kind(), format!("cannot read {}: {e}", self.what))
+        }
+    }
+}
+
+impl Read for BoundedFile {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.file.read(buf)?;
+        self.read += n as u64;
+        if self.read > self.max {
+            return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "file grew past its limit while being read"));
+        }
+        Ok(n)
+    }
+}
+
+/// Open a file for reading, refusing anything but a regular file and anything over `max_bytes`
 /// (also capped by the memory limit). `what` says what the file is for (error messages).
-pub(crate) fn read_file_bounded(path: &Path, max_bytes: u64, what: &str) -> Result<Vec<u8>> {
+pub(crate) fn open_file_bounded(path: &Path, max_bytes: u64, what: &str) -> Result<BoundedFile> {
     let err = |kind: std::io::ErrorKind, msg: String| Error::io(path, std::io::Error::new(kind, msg));
     // stat first: opening a FIFO would block, /dev/zero never ends.
     let meta = std::fs::metadata(path).map_err(|e| err(e.kind(), format!("cannot read {what}: {e}")))?;
@@ -172,12 +219,16 @@ pub(crate) fn read_file_bounded(path: &Path, max_bytes: u64, what: &str) -> Resu
         return Err(err(std::io::ErrorKind::InvalidData, format!("{what} has {} bytes, more than the limit of {max} bytes for this kind of file", meta.len())));
     }
     let f = std::fs::File::open(path).map_err(|e| err(e.kind(), format!("cannot read {what}: {e}")))?;
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
-    // `take`: a file that grows while we read it still cannot exceed the limit.
-    f.take(max + 1).read_to_end(&mut bytes).map_err(|e| err(e.kind(), format!("cannot read {what}: {e}")))?;
-    if bytes.len() as u64 > max {
-        return Err(err(std::io::ErrorKind::InvalidData, format!("{what} grew past the limit of {max} bytes while being read")));
-    }
+    // `take(max + 1)`: one byte past the limit is enough to know that the file grew.
+    Ok(BoundedFile { file: f.take(max + 1), max, size: meta.len(), read: 0, path: path.to_path_buf(), what: what.to_owned() })
+}
+
+/// Read a whole file, refusing anything but a regular file and anything over `max_bytes`
+/// (also capped by the memory limit). `what` says what the file is for (error messages).
+pub(crate) fn read_file_bounded(path: &Path, max_bytes: u64, what: &str) -> Result<Vec<u8>> {
+    let mut f = open_file_bounded(path, max_bytes, what)?;
+    let mut bytes = Vec::with_capacity(f.size() as usize);
+    f.read_to_end(&mut bytes).map_err(|e| f.error(e))?;
     Ok(bytes)
 }
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Instructions (callgrind, one thread; load-independent) of the heavy scene's fixed costs: OBJ
-# load (`load_obj_bytes`, and in it tobj's `load_obj_buf` or our `fast::parse`) and BVH build
+# load (`load_obj_bytes` before the streaming load, `obj::load` since; in it tobj's
+# `load_obj_buf` or our `fast::parse` / `fast::Parser::feed`) and BVH build
 # (`Accel::build_inner`), for one or more binaries. The scene is reference/scenes/heavy_torus_box.toml
 # at 32 x 32 pixels and --spp 1, so the path tracing is small. About 3-5 minutes per binary.
 #   bash reference/scaling/profile_load.sh [BIN ...]      (default: target/release/tiltlens)
@@ -21,5 +22,5 @@ for BIN in "$@"; do
     callgrind_annotate --auto=no --inclusive=yes --threshold=99.9 "$OUT/$n.callgrind" > "$OUT/$n.inclusive.txt"
     echo "== $BIN"
     grep -m1 "PROGRAM TOTALS" "$OUT/$n.inclusive.txt"
-    grep -E "obj::load_obj_bytes |tobj::load_obj_buf |fast::parse |Accel::build_inner |set.rs:tiltlens::accel" "$OUT/$n.inclusive.txt" | head -6
+    grep -E "obj::load_obj_bytes |obj::load |obj::load_obj |tobj::load_obj_buf |fast::parse |fast::Parser::feed|lines::for_each_line|Accel::build_inner |set.rs:tiltlens::accel" "$OUT/$n.inclusive.txt" | head -10
 done

@@ -19,12 +19,14 @@ use super::texture::{load_texture_file, ColorSpace, TextureOptions};
 use super::{LoadTransform, Material, Scene, Triangle};
 use crate::error::{Error, Result};
 use crate::limits;
-use glam::{DMat3, DVec3, Vec2, Vec3};
+use glam::{DMat3, DMat4, DVec3, Vec2, Vec3};
 use std::cell::RefCell;
 use std::collections::HashMap;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 mod fast;
+mod lines;
 
 /// Triangles and materials appended by [`load_obj`].
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -35,24 +37,87 @@ pub struct ObjInfo {
 
 /// Load an OBJ file (and its MTL libraries and textures) into `scene`. The OBJ must be a regular
 /// file within [`limits::MAX_OBJ_BYTES`] (and the memory limit); MTL files within
-/// [`limits::MAX_TEXT_BYTES`].
+/// [`limits::MAX_TEXT_BYTES`]. The file is read in chunks of [`lines::CHUNK_BYTES`], twice: the
+/// count pre-pass for the memory check, then the parse.
 pub fn load_obj(path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<ObjInfo> {
-    let bytes = limits::read_file_bounded(path, limits::MAX_OBJ_BYTES, "the OBJ file")?;
-    load_obj_bytes(&bytes, path, transform, scene)
+    load(Input::File, path, transform, scene, Hooks::default())
 }
 
-/// Triangles and vertices an OBJ text will produce (after fan triangulation), counted before
-/// parsing so that the memory estimate comes first.
-fn count_obj(bytes: &[u8]) -> (u64, u64) {
-    let (mut tris, mut verts) = (0u64, 0u64);
-    // One pass over the bytes, looking only at `f` and `v` lines (this estimate used to cost
-    // about a tenth of the parse: iterator adaptors per word of every line).
-    for line in bytes.split(|&c| c == b'\n') {
+/// [`load_obj`] for bytes already in memory; `path` names them in errors and its directory
+/// resolves MTL and texture files.
+pub fn load_obj_bytes(bytes: &[u8], path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<ObjInfo> {
+    load(Input::Bytes(bytes), path, transform, scene, Hooks::default())
+}
+
+/// [`load_obj`] (`bytes` None) or [`load_obj_bytes`] with the reads cut into `chunk_bytes`
+/// pieces, and with `tobj` parsing the whole file when `tobj_only` (the fast parser's fallback
+/// path, then converted model by model). Test hook for `tests/obj_streaming.rs`, hidden from the
+/// docs.
+#[doc(hidden)]
+pub fn load_obj_for_test(path: &Path, bytes: Option<&[u8]>, transform: &LoadTransform, scene: &mut Scene, chunk_bytes: usize, tobj_only: bool) -> Result<ObjInfo> {
+    let input = bytes.map_or(Input::File, Input::Bytes);
+    load(input, path, transform, scene, Hooks { chunk_bytes, tobj_only })
+}
+
+/// What the test hook changes.
+#[derive(Clone, Copy)]
+struct Hooks {
+    chunk_bytes: usize,
+    tobj_only: bool,
+}
+
+impl Default for Hooks {
+    fn default() -> Self {
+        Hooks { chunk_bytes: lines::CHUNK_BYTES, tobj_only: false }
+    }
+}
+
+/// Where the OBJ text comes from.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    /// The file `path` names, read in chunks.
+    File,
+    Bytes(&'a [u8]),
+}
+
+impl Input<'_> {
+    /// [`lines::for_each_line`] over the input; read errors name the file.
+    fn lines<B>(self, path: &Path, chunk: usize, f: impl FnMut(&[u8], bool) -> ControlFlow<B>) -> Result<ControlFlow<B>> {
+        match self {
+            Input::Bytes(b) => lines::for_each_line(b, chunk, f).map_err(|e| Error::io(path, e)),
+            Input::File => {
+                let mut r = limits::open_file_bounded(path, limits::MAX_OBJ_BYTES, OBJ_WHAT)?;
+                lines::for_each_line(&mut r, chunk, f).map_err(|e| r.error(e))
+            }
+        }
+    }
+}
+
+/// What an OBJ file is, in read errors.
+const OBJ_WHAT: &str = "the OBJ file";
+
+/// What the count pre-pass finds: triangles and vertices the text will produce (after fan
+/// triangulation; vertices an upper bound: every face corner may become its own), and the
+/// `v`/`vt`/`vn` lines (the parser's and the scene's reservations).
+#[derive(Default)]
+struct Counts {
+    tris: u64,
+    verts: u64,
+    positions: u64,
+    texcoords: u64,
+    normals: u64,
+}
+
+impl Counts {
+    /// Count one line, looking only at `f`, `v`, `vt` and `vn` (this estimate used to cost about
+    /// a tenth of the parse: iterator adaptors per word of every line).
+    #[inline]
+    fn line(&mut self, line: &[u8]) {
         let start = line.iter().position(|c| !c.is_ascii_whitespace()).unwrap_or(line.len());
         let rest = &line[start..];
-        let key_ends = rest.len() == 1 || rest.get(1).is_some_and(|c| c.is_ascii_whitespace());
+        let ends_at = |k: usize| rest.len() == k || rest.get(k).is_some_and(|c| c.is_ascii_whitespace());
         match rest.first() {
-            Some(b'f') if key_ends => {
+            Some(b'f') if ends_at(1) => {
                 let mut n = 0u64;
                 let mut in_word = false;
                 for &c in &rest[1..] {
@@ -60,16 +125,369 @@ fn count_obj(bytes: &[u8]) -> (u64, u64) {
                     n += (!ws && !in_word) as u64;
                     in_word = !ws;
                 }
-                tris += n.saturating_sub(2);
+                self.tris += n.saturating_sub(2);
                 // single_index: each face corner may become its own vertex.
-                verts += n;
+                self.verts += n;
             }
-            Some(b'v') if key_ends => verts += 1,
+            Some(b'v') if ends_at(1) => {
+                self.verts += 1;
+                self.positions += 1;
+            }
+            Some(b'v') if ends_at(2) => match rest[1] {
+                b't' => self.texcoords += 1,
+                b'n' => self.normals += 1,
+                _ => {}
+            },
             _ => {}
         }
     }
-    (tris, verts)
 }
+
+/// `v` to hold `total` elements without growing (the pre-pass counts; only where it is short).
+fn reserve_total<T>(v: &mut Vec<T>, total: u64) {
+    let more = (total as usize).saturating_sub(v.len());
+    v.reserve_exact(more);
+}
+
+/// The load: count, check memory, parse (the fast parser straight into the scene, or `tobj`'s
+/// models converted one by one), then the materials.
+fn load(input: Input, path: &Path, transform: &LoadTransform, scene: &mut Scene, hooks: Hooks) -> Result<ObjInfo> {
+    let mut c = Counts::default();
+    let _: ControlFlow<()> = input.lines(path, hooks.chunk_bytes, |l, _| {
+        c.line(l);
+        ControlFlow::Continue(())
+    })?;
+    let (tris, verts) = (c.tris, c.verts);
+    let need = tris
+        .saturating_mul(limits::BYTES_PER_TRIANGLE)
+        .saturating_add(verts.saturating_mul(limits::BYTES_PER_VERTEX))
+        .saturating_add(limits::scene_bytes(scene));
+    limits::check_memory(&format!("{} (faces)", path.display()), format!("{tris} triangles and {verts} vertices"), need)?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    // tobj hands us the `mtllib` name; remember what failed so the error can name the file.
+    let failed_mtl: RefCell<Option<Error>> = RefCell::new(None);
+    let loader = |p: &Path| {
+        let full = base.join(p);
+        match read_mtl(&full, path) {
+            Ok(t) => tobj::load_mtl_buf(&mut std::io::Cursor::new(t.as_bytes())).inspect_err(|e| {
+                *failed_mtl.borrow_mut() = Some(Error::parse(&full, format!("cannot parse material library referenced by {}: {e}", path.display())));
+            }),
+            Err(e) => {
+                *failed_mtl.borrow_mut() = Some(e);
+                Err(tobj::LoadError::OpenFileFailed)
+            }
+        }
+    };
+    // Exact room for the triangles (the count is exact for every file the fast parser reads);
+    // vertices and their attributes as many as the file's lines (exact when every position has
+    // one normal and uv, as in exported meshes; the arrays grow where a position has several).
+    let mark = Mark::of(scene);
+    let nt = scene.triangles.len() as u64 + tris;
+    reserve_total(&mut scene.triangles, nt);
+    let nv = scene.positions.len() as u64 + c.positions;
+    reserve_total(&mut scene.positions, nv);
+    if c.normals > 0 {
+        reserve_total(&mut scene.normals, nv);
+    }
+    if c.texcoords > 0 {
+        reserve_total(&mut scene.uvs, nv);
+    }
+    let frame = Frame::of(transform);
+
+    // The fast parser first, writing into the scene as it reads; it answers None for what only
+    // tobj handles, and then what it wrote is undone.
+    let mut fast = None;
+    if !hooks.tobj_only {
+        let mut parser = fast::Parser::new(&loader);
+        parser.reserve(c.positions as usize, c.texcoords as usize, c.normals as usize);
+        let mut sink = SceneSink::new(scene, frame, path);
+        let flow = input.lines(path, hooks.chunk_bytes, |l, t| match parser.feed(l, t, &mut sink) {
+            Some(()) => ControlFlow::Continue(()),
+            None => ControlFlow::Break(()),
+        })?;
+        if flow.is_continue() {
+            let materials = parser.finish(&mut sink);
+            fast = Some((sink.done(), materials));
+        } else {
+            drop(sink);
+            mark.undo(scene);
+        }
+    }
+    let (done, tobj_models, materials) = match fast {
+        Some((done, materials)) => (Some(done), None, materials),
+        None => {
+            let opts = tobj_options();
+            let parsed = match input {
+                Input::Bytes(b) => tobj::load_obj_buf(&mut std::io::Cursor::new(b), &opts, loader),
+                Input::File => {
+                    let f = limits::open_file_bounded(path, limits::MAX_OBJ_BYTES, OBJ_WHAT)?;
+                    let mut r = std::io::BufReader::with_capacity(lines::CHUNK_BYTES, f);
+                    let parsed = tobj::load_obj_buf(&mut r, &opts, loader);
+                    if r.get_ref().grew() {
+                        return Err(r.get_ref().error(std::io::Error::other("the file grew")));
+                    }
+                    parsed
+                }
+            };
+            let (models, materials) = parsed.map_err(|e| Error::parse(path, format!("cannot parse OBJ: {e}")))?;
+            (None, Some(models), materials)
+        }
+    };
+    let materials = match materials {
+        Ok(m) => m,
+        Err(e) => {
+            return Err(match failed_mtl.into_inner() {
+                Some(err) => err,
+                None => Error::parse(path, format!("cannot load its material library: {e}")),
+            })
+        }
+    };
+
+    let mut info = ObjInfo::default();
+    let mut mat_ids = Vec::with_capacity(materials.len());
+    let mut tex_cache: HashMap<PathBuf, u32> = HashMap::new();
+    for m in &materials {
+        let id = add_material(m, path, &base, scene, &mut tex_cache)?;
+        mat_ids.push(id);
+        info.materials += 1;
+    }
+    drop(materials);
+    let done = match (done, tobj_models) {
+        (Some(done), _) => done,
+        (None, models) => {
+            // tobj's models, converted and freed one by one.
+            let mut sink = SceneSink::new(scene, frame, path);
+            for model in models.unwrap_or_default() {
+                sink.model(model)?;
+            }
+            sink.done()
+        }
+    };
+    // A model's first bad vertex, in model order (the fast parser's sink kept the first).
+    if let Some(e) = done.err {
+        return Err(e);
+    }
+    done.assign_materials(scene, &mat_ids);
+    info.triangles = done.triangles;
+    Ok(info)
+}
+
+/// The scene's array lengths before a load (to undo what the fast parser wrote when it defers
+/// to `tobj`).
+struct Mark {
+    positions: usize,
+    normals: usize,
+    uvs: usize,
+    uvs1: usize,
+    tangents: usize,
+    triangles: usize,
+}
+
+impl Mark {
+    fn of(s: &Scene) -> Self {
+        Mark { positions: s.positions.len(), normals: s.normals.len(), uvs: s.uvs.len(), uvs1: s.uvs1.len(), tangents: s.tangents.len(), triangles: s.triangles.len() }
+    }
+    fn undo(&self, s: &mut Scene) {
+        s.positions.truncate(self.positions);
+        s.normals.truncate(self.normals);
+        s.uvs.truncate(self.uvs);
+        s.uvs1.truncate(self.uvs1);
+        s.tangents.truncate(self.tangents);
+        s.triangles.truncate(self.triangles);
+    }
+}
+
+/// The file-to-world maps of a load.
+#[derive(Clone, Copy)]
+struct Frame {
+    world: DMat4,
+    normal_m: DMat3,
+    /// The transform mirrors: triangles are wound the other way to keep their front faces.
+    flips: bool,
+}
+
+impl Frame {
+    fn of(transform: &LoadTransform) -> Self {
+        let world = transform.world_from_file();
+        Frame { world, normal_m: DMat3::from_mat4(world).inverse().transpose(), flips: DMat3::from_mat4(world).determinant() < 0.0 }
+    }
+}
+
+/// A model's first bad vertex (the error is made at the model's end, which names it).
+enum BadVertex {
+    NotFinite(usize),
+    TooFar(usize, DVec3),
+}
+
+/// What a load wrote, once parsed: the models' triangle ranges and materials (file material
+/// index, None = the default material), the triangle count, the first error.
+struct Done {
+    ranges: Vec<(usize, usize, Option<usize>)>,
+    triangles: usize,
+    err: Option<Error>,
+}
+
+impl Done {
+    /// Give every model's triangles its scene material: `mat_ids[i]` for file material `i`, the
+    /// default material (added once, after the file's) for the others, as before the streaming
+    /// load (an empty model without material adds it too).
+    fn assign_materials(&self, scene: &mut Scene, mat_ids: &[u32]) {
+        let mut default_mat = None;
+        for &(a, b, m) in &self.ranges {
+            let material = match m {
+                Some(i) if i < mat_ids.len() => mat_ids[i],
+                _ => *default_mat.get_or_insert_with(|| scene.add_material(Material { name: "obj default".into(), ..Material::default() })),
+            };
+            for t in &mut scene.triangles[a..b] {
+                t.material = material;
+            }
+        }
+    }
+}
+
+/// The loader's [`fast::Sink`]: vertices transformed into the scene as they are made, triangles
+/// appended (their material set afterwards, [`Done::assign_materials`]). The first bad vertex
+/// is kept, not returned, so that a file the fast parser later defers to `tobj` gets `tobj`'s
+/// answer, as when the whole file was parsed first.
+struct SceneSink<'s> {
+    scene: &'s mut Scene,
+    frame: Frame,
+    /// The OBJ file (errors name it).
+    path: &'s Path,
+    /// The current model: its first scene vertex and triangle, its vertices so far, how many of
+    /// them have a normal and a uv, whether the scene had normals and uvs before it.
+    first_vertex: u32,
+    first_tri: usize,
+    nv: usize,
+    with_n: usize,
+    with_t: usize,
+    had_n: bool,
+    had_t: bool,
+    bad: Option<BadVertex>,
+    done: Done,
+}
+
+impl<'s> SceneSink<'s> {
+    fn new(scene: &'s mut Scene, frame: Frame, path: &'s Path) -> Self {
+        let mut s = SceneSink { scene, frame, path, first_vertex: 0, first_tri: 0, nv: 0, with_n: 0, with_t: 0, had_n: false, had_t: false, bad: None, done: Done { ranges: Vec::new(), triangles: 0, err: None } };
+        s.start_model();
+        s
+    }
+
+    fn start_model(&mut self) {
+        self.first_vertex = self.scene.positions.len() as u32;
+        self.first_tri = self.scene.triangles.len();
+        (self.nv, self.with_n, self.with_t) = (0, 0, 0);
+        self.had_n = !self.scene.normals.is_empty();
+        self.had_t = !self.scene.uvs.is_empty();
+    }
+
+    /// One of `tobj`'s models (the fallback path): its indices checked, then fed as the fast
+    /// parser feeds its models; the first error returned.
+    fn model(&mut self, model: tobj::Model) -> Result<()> {
+        let mesh = model.mesh;
+        let nv = mesh.positions.len() / 3;
+        let has_n = mesh.normals.len() == nv * 3 && nv > 0;
+        let has_t = mesh.texcoords.len() == nv * 2 && nv > 0;
+        if let Some(bad) = mesh.indices.iter().find(|&&i| i as usize >= nv) {
+            return Err(Error::parse(self.path, format!("object `{}`: vertex index {bad} out of range ({nv} vertices)", model.name)));
+        }
+        for k in 0..nv {
+            let p = [mesh.positions[3 * k], mesh.positions[3 * k + 1], mesh.positions[3 * k + 2]];
+            let n = has_n.then(|| [mesh.normals[3 * k], mesh.normals[3 * k + 1], mesh.normals[3 * k + 2]]);
+            let t = has_t.then(|| [mesh.texcoords[2 * k], mesh.texcoords[2 * k + 1]]);
+            fast::Sink::vertex(self, p, t, n);
+        }
+        for t in mesh.indices.chunks_exact(3) {
+            fast::Sink::triangle(self, [t[0], t[1], t[2]]);
+        }
+        fast::Sink::end_model(self, &model.name, mesh.material_id);
+        match self.done.err.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    fn done(self) -> Done {
+        self.done
+    }
+}
+
+impl fast::Sink for SceneSink<'_> {
+    #[inline]
+    fn vertex(&mut self, p: [f32; 3], uv: Option<[f32; 2]>, n: Option<[f32; 3]>) {
+        let k = self.nv;
+        self.nv += 1;
+        if self.bad.is_some() || self.done.err.is_some() {
+            return;
+        }
+        let f = &self.frame;
+        let wp = f.world.transform_point3(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        if !wp.is_finite() {
+            self.bad = Some(BadVertex::NotFinite(k));
+            return;
+        }
+        if wp.abs().max_element() > crate::accel::MAX_COORD_MM {
+            self.bad = Some(BadVertex::TooFar(k, wp));
+            return;
+        }
+        let n = n.map(|n| {
+            let v = (f.normal_m * DVec3::new(n[0] as f64, n[1] as f64, n[2] as f64)).normalize_or_zero();
+            if v.is_finite() { v.as_vec3() } else { Vec3::ZERO }
+        });
+        self.with_n += n.is_some() as usize;
+        self.with_t += uv.is_some() as usize;
+        let uv = uv.map(|t| Vec2::new(t[0], 1.0 - t[1]));
+        self.scene.push_vertex(wp.as_vec3(), n, uv);
+    }
+
+    #[inline]
+    fn triangle(&mut self, t: [u32; 3]) {
+        if self.bad.is_some() || self.done.err.is_some() {
+            return;
+        }
+        let v = if self.frame.flips { [t[0], t[2], t[1]] } else { t };
+        let first = self.first_vertex;
+        self.scene.triangles.push(Triangle { v: v.map(|i| first + i), material: 0 });
+        self.done.triangles += 1;
+    }
+
+    fn end_model(&mut self, name: &str, material_id: Option<usize>) {
+        if self.done.err.is_none() {
+            if let Some(bad) = self.bad.take() {
+                self.done.err = Some(match bad {
+                    BadVertex::NotFinite(k) => Error::parse(self.path, format!("object `{name}`: vertex {k} is not finite")),
+                    BadVertex::TooFar(k, wp) => Error::parse(
+                        self.path,
+                        format!("object `{name}`: vertex {k} at {wp:?} mm lies beyond ±{:e} mm (the BVH's representable extent)", crate::accel::MAX_COORD_MM),
+                    ),
+                });
+            }
+        }
+        if self.done.err.is_none() {
+            // tobj's models keep normals (uvs) only when every vertex has one; a model where only
+            // some do is flat-shaded (untextured) as a whole, as the loader always treated it.
+            let first = self.first_vertex as usize;
+            if self.with_n > 0 && self.with_n < self.nv {
+                if self.had_n {
+                    self.scene.normals[first..].fill(Vec3::ZERO);
+                } else {
+                    self.scene.normals.clear();
+                }
+            }
+            if self.with_t > 0 && self.with_t < self.nv {
+                if self.had_t {
+                    self.scene.uvs[first..].fill(Vec2::ZERO);
+                } else {
+                    self.scene.uvs.clear();
+                }
+            }
+            self.done.ranges.push((self.first_tri, self.scene.triangles.len(), material_id));
+        }
+        self.start_model();
+    }
+}
+
 
 /// Make an MTL file safe for `tobj` (which panics on `Kd`/`Ka`/`Ks`/`Ke` lines with fewer than
 /// three numbers): a colour with one number is expanded to three (the MTL specification: "g and
@@ -110,99 +528,6 @@ fn tobj_options() -> tobj::LoadOptions {
 /// tobj ([`sanitize_mtl`]).
 fn read_mtl(full: &Path, obj: &Path) -> Result<String> {
     limits::read_text_bounded(full, limits::MAX_TEXT_BYTES, &format!("the material library referenced by {}", obj.display())).and_then(|t| sanitize_mtl(&t, full))
-}
-
-/// [`load_obj`] for bytes already in memory; `path` names them in errors and its directory
-/// resolves MTL and texture files.
-pub fn load_obj_bytes(bytes: &[u8], path: &Path, transform: &LoadTransform, scene: &mut Scene) -> Result<ObjInfo> {
-    let (tris, verts) = count_obj(bytes);
-    let need = tris
-        .saturating_mul(limits::BYTES_PER_TRIANGLE)
-        .saturating_add(verts.saturating_mul(limits::BYTES_PER_VERTEX))
-        .saturating_add(limits::scene_bytes(scene));
-    limits::check_memory(&format!("{} (faces)", path.display()), format!("{tris} triangles and {verts} vertices"), need)?;
-    let mut reader = std::io::Cursor::new(bytes);
-    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    let opts = tobj_options();
-    // tobj hands us the `mtllib` name; remember what failed so the error can name the file.
-    let failed_mtl: RefCell<Option<Error>> = RefCell::new(None);
-    let loader = |p: &Path| {
-        let full = base.join(p);
-        match read_mtl(&full, path) {
-            Ok(t) => tobj::load_mtl_buf(&mut std::io::Cursor::new(t.as_bytes())).inspect_err(|e| {
-                *failed_mtl.borrow_mut() = Some(Error::parse(&full, format!("cannot parse material library referenced by {}: {e}", path.display())));
-            }),
-            Err(e) => {
-                *failed_mtl.borrow_mut() = Some(e);
-                Err(tobj::LoadError::OpenFileFailed)
-            }
-        }
-    };
-    // The fast parser first; it answers None (nothing kept) for what only tobj handles.
-    let (models, materials) = match fast::parse(bytes, &loader) {
-        Some(parsed) => parsed,
-        None => tobj::load_obj_buf(&mut reader, &opts, loader).map_err(|e| Error::parse(path, format!("cannot parse OBJ: {e}")))?,
-    };
-    let materials = match materials {
-        Ok(m) => m,
-        Err(e) => {
-            return Err(match failed_mtl.into_inner() {
-                Some(err) => err,
-                None => Error::parse(path, format!("cannot load its material library: {e}")),
-            })
-        }
-    };
-
-    let mut info = ObjInfo::default();
-    let mut mat_ids = Vec::with_capacity(materials.len());
-    let mut tex_cache: HashMap<PathBuf, u32> = HashMap::new();
-    for m in &materials {
-        let id = add_material(m, path, &base, scene, &mut tex_cache)?;
-        mat_ids.push(id);
-        info.materials += 1;
-    }
-    let mut default_mat = None;
-
-    let world = transform.world_from_file();
-    let normal_m = DMat3::from_mat4(world).inverse().transpose();
-    let flips = DMat3::from_mat4(world).determinant() < 0.0;
-    for model in &models {
-        let mesh = &model.mesh;
-        let nv = mesh.positions.len() / 3;
-        let has_n = mesh.normals.len() == nv * 3 && nv > 0;
-        let has_t = mesh.texcoords.len() == nv * 2 && nv > 0;
-        if let Some(bad) = mesh.indices.iter().find(|&&i| i as usize >= nv) {
-            return Err(Error::parse(path, format!("object `{}`: vertex index {bad} out of range ({nv} vertices)", model.name)));
-        }
-        let material = match mesh.material_id {
-            Some(i) if i < mat_ids.len() => mat_ids[i],
-            _ => *default_mat.get_or_insert_with(|| scene.add_material(Material { name: "obj default".into(), ..Material::default() })),
-        };
-        let first = scene.positions.len() as u32;
-        for k in 0..nv {
-            let p = DVec3::new(mesh.positions[3 * k] as f64, mesh.positions[3 * k + 1] as f64, mesh.positions[3 * k + 2] as f64);
-            let wp = world.transform_point3(p);
-            if !wp.is_finite() {
-                return Err(Error::parse(path, format!("object `{}`: vertex {k} is not finite", model.name)));
-            }
-            if wp.abs().max_element() > crate::accel::MAX_COORD_MM {
-                return Err(Error::parse(path, format!("object `{}`: vertex {k} at {wp:?} mm lies beyond ±{:e} mm (the BVH's representable extent)", model.name, crate::accel::MAX_COORD_MM)));
-            }
-            let n = has_n.then(|| {
-                let v = normal_m * DVec3::new(mesh.normals[3 * k] as f64, mesh.normals[3 * k + 1] as f64, mesh.normals[3 * k + 2] as f64);
-                let v = v.normalize_or_zero();
-                if v.is_finite() { v.as_vec3() } else { Vec3::ZERO }
-            });
-            let uv = has_t.then(|| Vec2::new(mesh.texcoords[2 * k], 1.0 - mesh.texcoords[2 * k + 1]));
-            scene.push_vertex(wp.as_vec3(), n, uv);
-        }
-        for t in mesh.indices.chunks_exact(3) {
-            let v = if flips { [t[0], t[2], t[1]] } else { [t[0], t[1], t[2]] };
-            scene.triangles.push(Triangle { v: v.map(|i| first + i), material });
-            info.triangles += 1;
-        }
-    }
-    Ok(info)
 }
 
 /// One parsed OBJ model as plain data (the test hook's answer): tobj's mesh fields.

@@ -27,6 +27,11 @@
 //! `usemtl` without a name; any number `f32` cannot parse. `tests/obj_fast_path.rs` checks that
 //! both parsers give the same meshes bit for bit on the bundled OBJ files and generated ones,
 //! and that the fallback is taken where it must be.
+//!
+//! The parser is fed one line at a time ([`Parser::feed`], the loader reads the file in bounded
+//! chunks) and hands each model's vertices and triangles to a [`Sink`] as it makes them: the
+//! loader's sink writes them straight into the scene (no model is kept), the test hook's
+//! ([`ModelSink`]) builds `tobj`'s models to compare them with `tobj`'s.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -34,9 +39,46 @@ use std::path::Path;
 /// What `tobj` calls "missing index" for uv and normal (and what a corner without one stores).
 const MISSING: u32 = u32::MAX;
 
-/// Parsed models and the material result, in `tobj`'s types (the caller's code after the parse
-/// is then the same for both parsers).
+/// Parsed models and the material result, in `tobj`'s types (the test hook's answer).
 pub(crate) type Parsed = (Vec<tobj::Model>, Result<Vec<tobj::Material>, tobj::LoadError>);
+
+/// Where the parser's models go, vertex by vertex and triangle by triangle, in `tobj`'s order.
+pub(crate) trait Sink {
+    /// A new vertex of the current model (model-local numbers count up from 0): its position,
+    /// and its uv and normal where the face corner names them.
+    fn vertex(&mut self, p: [f32; 3], uv: Option<[f32; 2]>, n: Option<[f32; 3]>);
+    /// A triangle of the current model (model-local vertex numbers).
+    fn triangle(&mut self, t: [u32; 3]);
+    /// The current model ends (`tobj`'s `pop_model`; possibly empty) with its name and material.
+    fn end_model(&mut self, name: &str, material_id: Option<usize>);
+}
+
+/// A [`Sink`] that builds `tobj`'s models (the test hook compares them with `tobj`'s).
+#[derive(Default)]
+pub(crate) struct ModelSink {
+    mesh: tobj::Mesh,
+    pub(crate) models: Vec<tobj::Model>,
+}
+
+impl Sink for ModelSink {
+    fn vertex(&mut self, p: [f32; 3], uv: Option<[f32; 2]>, n: Option<[f32; 3]>) {
+        let m = &mut self.mesh;
+        m.positions.extend_from_slice(&p);
+        if let Some(t) = uv {
+            m.texcoords.extend_from_slice(&t);
+        }
+        if let Some(n) = n {
+            m.normals.extend_from_slice(&n);
+        }
+    }
+    fn triangle(&mut self, t: [u32; 3]) {
+        self.mesh.indices.extend_from_slice(&t);
+    }
+    fn end_model(&mut self, name: &str, material_id: Option<usize>) {
+        let mesh = std::mem::take(&mut self.mesh);
+        self.models.push(tobj::Model::new(tobj::Mesh { material_id, ..mesh }, name.to_owned()));
+    }
+}
 
 /// `tobj`'s `split_whitespace` on an ASCII line: space, tab, LF, VT, FF, CR.
 #[inline(always)]
@@ -165,9 +207,8 @@ fn corner(w: &[u8], nv: usize, nt: usize, nn: usize) -> Option<[u32; 3]> {
     Some([v, vt, vn])
 }
 
-/// The model being read: its mesh and the vertex numbering.
+/// The model being read: its vertex numbering.
 struct Current {
-    mesh: tobj::Mesh,
     /// Per file position: the model's vertex first made from it (global counter, see `base`).
     slot: Vec<u32>,
     /// (vt, vn) of each model vertex, to check a slot hit.
@@ -180,7 +221,9 @@ struct Current {
     faces: usize,
 }
 
-struct File<'a> {
+/// The parser's state between lines: the file's elements so far, the materials, the model being
+/// read.
+pub(crate) struct Parser<'a> {
     pos: Vec<[f32; 3]>,
     tex: Vec<[f32; 2]>,
     nrm: Vec<[f32; 3]>,
@@ -189,15 +232,67 @@ struct File<'a> {
     mtlerr: Option<tobj::LoadError>,
     mat_id: Option<usize>,
     name: String,
-    models: Vec<tobj::Model>,
     cur: Current,
     loader: &'a dyn Fn(&Path) -> tobj::MTLLoadResult,
 }
 
-impl File<'_> {
+impl<'a> Parser<'a> {
+    /// A parser whose `mtllib` statements load through `loader`.
+    pub(crate) fn new(loader: &'a dyn Fn(&Path) -> tobj::MTLLoadResult) -> Self {
+        Parser {
+            pos: Vec::new(),
+            tex: Vec::new(),
+            nrm: Vec::new(),
+            materials: Vec::new(),
+            mat_map: HashMap::new(),
+            mtlerr: None,
+            mat_id: None,
+            name: "unnamed_object".to_owned(),
+            cur: Current { slot: Vec::new(), keys: Vec::new(), extra: HashMap::new(), base: 0, next: 0, faces: 0 },
+            loader,
+        }
+    }
+
+    /// Room for the file's elements, from the count pre-pass (`v`, `vt`, `vn` lines).
+    pub(crate) fn reserve(&mut self, positions: usize, texcoords: usize, normals: usize) {
+        self.pos.reserve_exact(positions);
+        self.cur.slot.reserve_exact(positions);
+        self.tex.reserve_exact(texcoords);
+        self.nrm.reserve_exact(normals);
+    }
+
+    /// One line of the file without its `\n` (`terminated`: one followed it; then a `\r` before
+    /// it is dropped too, as `BufRead::lines` does); `None`: outside the subset (the caller
+    /// parses the whole file with `tobj` instead).
+    #[inline]
+    pub(crate) fn feed<S: Sink>(&mut self, mut line: &[u8], terminated: bool, sink: &mut S) -> Option<()> {
+        if terminated {
+            if let [head @ .., b'\r'] = line {
+                line = head;
+            }
+        }
+        if !line.is_ascii() {
+            return None;
+        }
+        self.line(line, sink)
+    }
+
+    /// The end of the file: the last model ends (`tobj` pops it even when empty); the materials
+    /// as `tobj` answers them.
+    pub(crate) fn finish<S: Sink>(mut self, sink: &mut S) -> Result<Vec<tobj::Material>, tobj::LoadError> {
+        self.pop(sink);
+        if !self.materials.is_empty() {
+            Ok(self.materials)
+        } else if let Some(e) = self.mtlerr {
+            Err(e)
+        } else {
+            Ok(Vec::new())
+        }
+    }
+
     /// The single-index vertex of corner `c` in the current model (made on first use).
     #[inline(always)]
-    fn vertex(&mut self, c: [u32; 3]) -> u32 {
+    fn vertex<S: Sink>(&mut self, c: [u32; 3], sink: &mut S) -> u32 {
         let cur = &mut self.cur;
         let s = cur.slot[c[0] as usize];
         if s != MISSING && s >= cur.base {
@@ -217,21 +312,15 @@ impl File<'_> {
         }
         cur.next += 1;
         cur.keys.push([c[1], c[2]]);
-        let m = &mut cur.mesh;
-        m.positions.extend_from_slice(&self.pos[c[0] as usize]);
-        if c[1] != MISSING {
-            m.texcoords.extend_from_slice(&self.tex[c[1] as usize]);
-        }
-        if c[2] != MISSING {
-            m.normals.extend_from_slice(&self.nrm[c[2] as usize]);
-        }
+        let uv = (c[1] != MISSING).then(|| self.tex[c[1] as usize]);
+        let n = (c[2] != MISSING).then(|| self.nrm[c[2] as usize]);
+        sink.vertex(self.pos[c[0] as usize], uv, n);
         local
     }
 
     /// End the current model (tobj's `pop_model`).
-    fn pop(&mut self) {
-        let mesh = std::mem::take(&mut self.cur.mesh);
-        self.models.push(tobj::Model::new(tobj::Mesh { material_id: self.mat_id, ..mesh }, self.name.clone()));
+    fn pop<S: Sink>(&mut self, sink: &mut S) {
+        sink.end_model(&self.name, self.mat_id);
         let c = &mut self.cur;
         c.keys.clear();
         c.extra.clear();
@@ -240,7 +329,7 @@ impl File<'_> {
     }
 
     /// One line (ASCII, without its line ending); `None`: outside the subset.
-    fn line(&mut self, line: &[u8]) -> Option<()> {
+    fn line<S: Sink>(&mut self, line: &[u8], sink: &mut S) -> Option<()> {
         let mut w = Words { s: line, i: 0 };
         let Some(key) = w.next() else { return Some(()) };
         match key {
@@ -253,12 +342,12 @@ impl File<'_> {
             b"vt" => self.tex.push(floats::<2>(&mut w)?),
             b"f" => {
                 let (nv, nt, nn) = (self.pos.len(), self.tex.len(), self.nrm.len());
-                let a = self.vertex(corner(w.next()?, nv, nt, nn)?);
-                let mut b = self.vertex(corner(w.next()?, nv, nt, nn)?);
+                let a = self.vertex(corner(w.next()?, nv, nt, nn)?, sink);
+                let mut b = self.vertex(corner(w.next()?, nv, nt, nn)?, sink);
                 let mut any = false;
                 for cw in w {
-                    let c = self.vertex(corner(cw, nv, nt, nn)?);
-                    self.cur.mesh.indices.extend_from_slice(&[a, b, c]);
+                    let c = self.vertex(corner(cw, nv, nt, nn)?, sink);
+                    sink.triangle([a, b, c]);
                     b = c;
                     any = true;
                 }
@@ -270,7 +359,7 @@ impl File<'_> {
             b"l" => return None,
             b"o" | b"g" => {
                 if self.cur.faces > 0 {
-                    self.pop();
+                    self.pop(sink);
                 }
                 let s = std::str::from_utf8(line).ok()?;
                 // tobj: the whole line after its first character, trimmed.
@@ -299,7 +388,7 @@ impl File<'_> {
                 }
                 let new_mat = self.mat_map.get(name).copied();
                 if self.mat_id != new_mat && self.cur.faces > 0 {
-                    self.pop();
+                    self.pop(sink);
                 }
                 self.mat_id = new_mat;
             }
@@ -311,46 +400,20 @@ impl File<'_> {
 }
 
 /// Parse `bytes` as `tobj::load_obj_buf` would with `triangulate` and `single_index`, or `None`
-/// when the file uses anything outside the subset (see the module docs).
+/// when the file uses anything outside the subset (see the module docs); the test hook's
+/// models, lines fed as the loader feeds them (split at `\n`, the last one without it).
 pub(crate) fn parse(bytes: &[u8], loader: &dyn Fn(&Path) -> tobj::MTLLoadResult) -> Option<Parsed> {
-    let mut f = File {
-        pos: Vec::new(),
-        tex: Vec::new(),
-        nrm: Vec::new(),
-        materials: Vec::new(),
-        mat_map: HashMap::new(),
-        mtlerr: None,
-        mat_id: None,
-        name: "unnamed_object".to_owned(),
-        models: Vec::new(),
-        cur: Current { mesh: tobj::Mesh::default(), slot: Vec::new(), keys: Vec::new(), extra: HashMap::new(), base: 0, next: 0, faces: 0 },
-        loader,
-    };
+    let mut p = Parser::new(loader);
+    let mut sink = ModelSink::default();
     let mut rest = bytes;
     while !rest.is_empty() {
-        let (mut line, next, newline) = match rest.iter().position(|&c| c == b'\n') {
+        let (line, next, terminated) = match rest.iter().position(|&c| c == b'\n') {
             Some(i) => (&rest[..i], &rest[i + 1..], true),
             None => (rest, &rest[rest.len()..], false),
         };
-        // BufRead::lines drops "\n" and a "\r" right before it, nothing else.
-        if newline {
-            if let [head @ .., b'\r'] = line {
-                line = head;
-            }
-        }
         rest = next;
-        if !line.is_ascii() {
-            return None;
-        }
-        f.line(line)?;
+        p.feed(line, terminated, &mut sink)?;
     }
-    f.pop();
-    let materials = if !f.materials.is_empty() {
-        Ok(f.materials)
-    } else if let Some(e) = f.mtlerr {
-        Err(e)
-    } else {
-        Ok(Vec::new())
-    };
-    Some((f.models, materials))
+    let materials = p.finish(&mut sink);
+    Some((sink.models, materials))
 }
