@@ -97,8 +97,8 @@ pub(crate) fn scene_fingerprint(scene: &Scene) -> String {
         }
     }
     h.u64(triangles.len() as u64);
-    for Triangle { v, material } in triangles {
-        h.u32(v[0]).u32(v[1]).u32(v[2]).u32(*material);
+    for Triangle { v, material } in triangles.iter_with_materials() {
+        h.u32(v[0]).u32(v[1]).u32(v[2]).u32(material);
     }
     h.u64(materials.len() as u64);
     for Material {

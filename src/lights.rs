@@ -109,7 +109,7 @@ impl LightSampler {
 
         let mut entries = Vec::new();
         let mut power = Vec::new();
-        for (i, t) in scene.triangles.iter().enumerate() {
+        for (i, t) in scene.triangles.iter_with_materials().enumerate() {
             let Some(m) = scene.materials.get(t.material as usize) else { continue };
             if !m.is_emissive() {
                 continue;

@@ -57,7 +57,8 @@ pub(crate) fn film_bytes_per_pixel() -> u64 {
 /// RGBA), the f32 RGB conversion (12 B) and the stored linear texels (12 B).
 pub(crate) const TEXTURE_BYTES_PER_TEXEL: u64 = 8 + 12 + 12;
 
-/// Memory per triangle of a loaded scene and its BVH, bytes. Scene: the `Triangle` (16 B) and
+/// Memory per triangle of a loaded scene and its BVH, bytes. Scene: the triangle (12 B; its
+/// material is a run of `scene::Triangles`, 16 B with a per-triangle id before) and
 /// up to three unshared vertices (position 12 + normal 12 + uv 8 = 32 B each, 96 B). BVH build
 /// (obvhs): its triangle copy (36 B), PLOC build arrays and the wide BVH (measured peak: see
 /// README, ~250 B/triangle), then our reordered copy (48 B) and ids (4 B). 512 B covers the sum

@@ -231,7 +231,7 @@ pub(crate) fn ply_for_material(scene: &Scene, material: u32) -> Result<(Vec<u8>,
     let mut remap = vec![u32::MAX; n];
     let mut used: Vec<u32> = Vec::new();
     let mut faces: Vec<[u32; 3]> = Vec::new();
-    for (ti, t) in scene.triangles.iter().enumerate().filter(|(_, t)| t.material == material) {
+    for (ti, t) in scene.triangles.iter().enumerate().filter(|&(i, _)| scene.triangles.material(i) == Some(material)) {
         let mut f = [0u32; 3];
         for (k, &vi) in t.v.iter().enumerate() {
             let slot = remap

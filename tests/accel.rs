@@ -38,7 +38,7 @@ fn same_hit(scene: &Scene, ray: &Ray, got: Option<Hit>, want: Option<Hit>) -> Re
             }
             if g.triangle != w.triangle {
                 // Allowed only if the BVH's triangle is itself hit at exactly this t.
-                let single = Scene { triangles: vec![scene.triangles[g.triangle as usize]], ..scene.clone() };
+                let single = Scene { triangles: scene.triangles.triangle(g.triangle as usize).into_iter().collect(), ..scene.clone() };
                 let h = intersect_brute_force(&single, ray);
                 if h.map(|h| h.t) != Some(g.t) {
                     return Err(format!("triangle differs: bvh {g:?} brute {w:?}"));

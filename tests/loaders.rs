@@ -140,7 +140,7 @@ fn glb_with_embedded_texture_lights_emission_camera_and_hierarchy() {
     }
     assert_eq!(blender_to_mm(world([0.5, 0.0, 0.0])), Vec3::new(1000.0, 3000.0, -5000.0));
     // The child has no material: glTF default material, single-sided.
-    let tri = s.triangles.iter().find(|t| child_vertices.contains(&(t.v[0] as usize))).unwrap();
+    let tri = s.triangles.iter_with_materials().find(|t| child_vertices.contains(&(t.v[0] as usize))).unwrap();
     assert!(!s.materials[tri.material as usize].two_sided);
 
     // Lights (RAW export: glTF intensity = Blender energy, read as cd / lux). KHR_lights_punctual
@@ -238,7 +238,7 @@ fn obj_from_blender_matches_the_gltf_export() {
     s.validate().unwrap();
     // Two quads, triangulated.
     assert_eq!(info.triangles, 4);
-    let quad_tris: Vec<usize> = (0..4).filter(|&t| s.materials[s.triangles[t].material as usize].name == "Checker").collect();
+    let quad_tris: Vec<usize> = (0..4).filter(|&t| s.materials[s.triangles.material(t).unwrap() as usize].name == "Checker").collect();
     assert_eq!(quad_tris.len(), 2);
     check_quad(&s, quad_tris[0]..quad_tris[0] + 1);
     check_quad(&s, quad_tris[1]..quad_tris[1] + 1);

@@ -29,7 +29,7 @@ fn dump(s: &Scene) -> String {
         b2(&s.uvs),
         s.uvs1.len(),
         s.tangents.len(),
-        s.triangles,
+        s.triangles.iter_with_materials().collect::<Vec<_>>(),
         s.materials,
         s.textures.len()
     )

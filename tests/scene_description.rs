@@ -226,7 +226,7 @@ lens_tilt_x_deg = {{ from = -5, to = 5, steps = 11 }}
         let [a, b2, c] = sc.triangles[t].v.map(|i| sc.positions[i as usize]);
         assert!(((b2 - a).cross(c - a).normalize() - Vec3::Y).length() < 1e-6);
     }
-    let m1 = &sc.materials[sc.triangles[2].material as usize];
+    let m1 = &sc.materials[sc.triangles.material(2).unwrap() as usize];
     assert_eq!((m1.emission, m1.two_sided, m1.base_color), ([2.0; 3], false, [0.8; 3]));
 
     assert_eq!(sc.lights[0], Light::Point { position: Vec3::ZERO, intensity: [1e6, 2e6, 3e6] });

@@ -175,7 +175,7 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
 
 /// The new traversal's triangle, tested alone, is hit at the same t (so it is a genuine tie).
 fn tie_is_real(scene: &Scene, r: &Ray, h: &Hit) -> Result<(), String> {
-    let single = Scene { triangles: vec![scene.triangles[h.triangle as usize]], ..scene.clone() };
+    let single = Scene { triangles: scene.triangles.triangle(h.triangle as usize).into_iter().collect(), ..scene.clone() };
     match intersect_brute_force(&single, r) {
         Some(s) if s.t.to_bits() == h.t.to_bits() => Ok(()),
         s => Err(format!("different triangle without a tie: new {h:?}, its triangle alone {s:?}, ray {r:?}")),

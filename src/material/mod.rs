@@ -87,7 +87,7 @@ pub(crate) fn triangle_uv(scene: &Scene, tri: u32, u: f32, v: f32) -> TexCoords 
 /// The material of a triangle (a default grey diffuse if the index is out of range).
 #[inline]
 pub(crate) fn triangle_material(scene: &Scene, tri: u32) -> std::borrow::Cow<'_, Material> {
-    match scene.triangles.get(tri as usize).and_then(|t| scene.materials.get(t.material as usize)) {
+    match scene.triangles.material(tri as usize).and_then(|m| scene.materials.get(m as usize)) {
         Some(m) => std::borrow::Cow::Borrowed(m),
         None => std::borrow::Cow::Owned(Material::default()),
     }

@@ -7,11 +7,161 @@
 
 use glam::{Vec2, Vec3};
 
-/// A triangle: three vertex indices into the scene's vertex arrays and a material index.
+/// A triangle: three vertex indices into the scene's vertex arrays and a material index (what
+/// loaders add to [`Scene::triangles`] and what [`Triangles::triangle`] answers).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Triangle {
     pub v: [u32; 3],
     pub material: u32,
+}
+
+/// A stored triangle: its three vertex indices (its material is in [`Triangles`]' runs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TriangleVerts {
+    pub v: [u32; 3],
+}
+
+/// The scene's triangles: the vertex indices of each (12 bytes) and their materials as runs
+/// of consecutive triangles. Why runs: loaders add triangles mesh by mesh, so a scene has about
+/// as many runs as meshes, and a material index per triangle was a quarter of the triangle
+/// array (4 of 16 bytes per triangle at the peak of a large load, README "Speed", memory per
+/// triangle). Reads as a slice of [`TriangleVerts`] (`len`, `iter`, indexing: what the BVH
+/// build and the shading need); a triangle's material is [`Triangles::material`] (a binary
+/// search over the runs, none for one run).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Triangles {
+    verts: Vec<TriangleVerts>,
+    /// First triangle of each run (strictly increasing; the first run starts at 0).
+    starts: Vec<u32>,
+    /// Material of each run.
+    materials: Vec<u32>,
+}
+
+impl Triangles {
+    /// Append a triangle.
+    #[inline]
+    pub fn push(&mut self, t: Triangle) {
+        let i = self.verts.len() as u32;
+        self.verts.push(TriangleVerts { v: t.v });
+        if self.materials.last() != Some(&t.material) || self.starts.is_empty() {
+            self.start_run(i, t.material);
+        }
+    }
+
+    /// Append a triangle whose material [`Triangles::assign`] gives later (a loader that knows
+    /// the materials only at the end of the file).
+    #[inline]
+    pub(crate) fn push_unassigned(&mut self, v: [u32; 3]) {
+        self.verts.push(TriangleVerts { v });
+    }
+
+    /// Give the triangles `first..` (all added since the last run started, or unassigned) the
+    /// material `material`.
+    pub(crate) fn assign(&mut self, first: usize, material: u32) {
+        if first < self.verts.len() {
+            self.start_run(first as u32, material);
+        }
+    }
+
+    /// A run of `material` from triangle `i` on (≥ the last run's start): replaces a run that
+    /// would be empty, merges with an equal predecessor.
+    fn start_run(&mut self, i: u32, material: u32) {
+        while self.starts.last().is_some_and(|&s| s >= i) {
+            self.starts.pop();
+            self.materials.pop();
+        }
+        if self.materials.last() == Some(&material) {
+            return;
+        }
+        self.starts.push(i);
+        self.materials.push(material);
+    }
+
+    /// The material of triangle `i`, or None when there is no such triangle (or it has none).
+    #[inline]
+    pub fn material(&self, i: usize) -> Option<u32> {
+        if i >= self.verts.len() {
+            return None;
+        }
+        let k = match self.starts.len() {
+            1 => 1,
+            _ => self.starts.partition_point(|&s| s as usize <= i),
+        };
+        (k > 0 && self.starts[0] as usize <= i).then(|| self.materials[k - 1])
+    }
+
+    /// Triangle `i` with its material (None when there is no such triangle or it has none).
+    pub fn triangle(&self, i: usize) -> Option<Triangle> {
+        Some(Triangle { v: self.verts.get(i)?.v, material: self.material(i)? })
+    }
+
+    /// Every triangle with its material, in order (a walk along the runs; a triangle without one
+    /// reads material `u32::MAX`).
+    pub fn iter_with_materials(&self) -> impl Iterator<Item = Triangle> + '_ {
+        let mut k = 0usize;
+        self.verts.iter().enumerate().map(move |(i, t)| {
+            while k < self.starts.len() && self.starts[k] as usize <= i {
+                k += 1;
+            }
+            Triangle { v: t.v, material: if k == 0 { u32::MAX } else { self.materials[k - 1] } }
+        })
+    }
+
+    /// The runs: (first triangle, material), in order.
+    pub fn runs(&self) -> impl Iterator<Item = (usize, u32)> + '_ {
+        self.starts.iter().zip(&self.materials).map(|(&s, &m)| (s as usize, m))
+    }
+
+    /// Keep the first `n` triangles (and the runs that start among them).
+    pub fn truncate(&mut self, n: usize) {
+        self.verts.truncate(n);
+        while self.starts.last().is_some_and(|&s| s as usize >= n) {
+            self.starts.pop();
+            self.materials.pop();
+        }
+    }
+
+    /// Room for `n` more triangles, exactly (a loader that counted them first).
+    pub fn reserve_exact(&mut self, n: usize) {
+        self.verts.reserve_exact(n);
+    }
+
+    /// Release unused room.
+    pub fn shrink_to_fit(&mut self) {
+        self.verts.shrink_to_fit();
+    }
+}
+
+impl std::ops::Deref for Triangles {
+    type Target = [TriangleVerts];
+    #[inline]
+    fn deref(&self) -> &[TriangleVerts] {
+        &self.verts
+    }
+}
+
+impl<'a> IntoIterator for &'a Triangles {
+    type Item = &'a TriangleVerts;
+    type IntoIter = std::slice::Iter<'a, TriangleVerts>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.verts.iter()
+    }
+}
+
+impl Extend<Triangle> for Triangles {
+    fn extend<I: IntoIterator<Item = Triangle>>(&mut self, iter: I) {
+        for t in iter {
+            self.push(t);
+        }
+    }
+}
+
+impl FromIterator<Triangle> for Triangles {
+    fn from_iter<I: IntoIterator<Item = Triangle>>(iter: I) -> Self {
+        let mut t = Triangles::default();
+        t.extend(iter);
+        t
+    }
 }
 
 /// How texture coordinates outside [0, 1] are handled (glTF sampler wrap modes).
@@ -244,7 +394,8 @@ pub struct Scene {
     /// MikkTSpace tangents generated on load); a zero tangent means "none: use the triangle's
     /// uv derivatives" ([`Scene::normal_map_tangents`]).
     pub tangents: Vec<[f32; 4]>,
-    pub triangles: Vec<Triangle>,
+    /// The triangles' vertex indices, and their materials as runs ([`Triangles`]).
+    pub triangles: Triangles,
     pub materials: Vec<Material>,
     pub textures: Vec<Texture>,
     pub lights: Vec<Light>,
@@ -338,10 +489,17 @@ impl Scene {
         if let Some(p) = self.positions.iter().position(|p| !p.is_finite()) {
             return Err(Error::invalid(format!("scene.positions[{p}]"), format!("{:?}", self.positions[p]), "must be finite"));
         }
-        for (i, t) in self.triangles.iter().enumerate() {
-            if t.v.iter().any(|&v| v as usize >= n) || t.material as usize >= self.materials.len() {
-                return Err(Error::invalid(format!("scene.triangles[{i}]"), format!("{t:?}"), "vertex or material index out of range"));
-            }
+        // The first triangle with a vertex or material index out of range (a material is bad
+        // from the start of its run on).
+        let bad_vertex = self.triangles.iter().position(|t| t.v.iter().any(|&v| v as usize >= n));
+        let bad_material = match self.triangles.runs().next() {
+            Some((s, _)) if s > 0 => Some(0),
+            None if !self.triangles.is_empty() => Some(0),
+            _ => self.triangles.runs().find(|&(_, m)| m as usize >= self.materials.len()).map(|(s, _)| s),
+        };
+        if let Some(i) = bad_vertex.into_iter().chain(bad_material).min() {
+            let t = self.triangles.triangle(i).unwrap_or(Triangle { v: self.triangles[i].v, material: u32::MAX });
+            return Err(Error::invalid(format!("scene.triangles[{i}]"), format!("{t:?}"), "vertex or material index out of range"));
         }
         for (i, m) in self.materials.iter().enumerate() {
             for tex in m.texture_indices() {

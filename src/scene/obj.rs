@@ -16,7 +16,7 @@
 //! references it.
 
 use super::texture::{load_texture_file, ColorSpace, TextureOptions};
-use super::{LoadTransform, Material, Scene, Triangle};
+use super::{LoadTransform, Material, Scene};
 use crate::error::{Error, Result};
 use crate::limits;
 use glam::{DMat3, DMat4, DVec3, Vec2, Vec3};
@@ -182,8 +182,7 @@ fn load(input: Input, path: &Path, transform: &LoadTransform, scene: &mut Scene,
     // vertices and their attributes as many as the file's lines (exact when every position has
     // one normal and uv, as in exported meshes; the arrays grow where a position has several).
     let mark = Mark::of(scene);
-    let nt = scene.triangles.len() as u64 + tris;
-    reserve_total(&mut scene.triangles, nt);
+    scene.triangles.reserve_exact(tris as usize);
     let nv = scene.positions.len() as u64 + c.positions;
     reserve_total(&mut scene.positions, nv);
     if c.normals > 0 {
@@ -338,9 +337,8 @@ impl Done {
                 Some(i) if i < mat_ids.len() => mat_ids[i],
                 _ => *default_mat.get_or_insert_with(|| scene.add_material(Material { name: "obj default".into(), ..Material::default() })),
             };
-            for t in &mut scene.triangles[a..b] {
-                t.material = material;
-            }
+            debug_assert!(b <= scene.triangles.len());
+            scene.triangles.assign(a, material);
         }
     }
 }
@@ -448,7 +446,7 @@ impl fast::Sink for SceneSink<'_> {
         }
         let v = if self.frame.flips { [t[0], t[2], t[1]] } else { t };
         let first = self.first_vertex;
-        self.scene.triangles.push(Triangle { v: v.map(|i| first + i), material: 0 });
+        self.scene.triangles.push_unassigned(v.map(|i| first + i));
         self.done.triangles += 1;
     }
 
