@@ -78,16 +78,17 @@ impl Triangles {
     }
 
     /// The material of triangle `i`, or None when there is no such triangle (or it has none).
-    #[inline]
+    #[inline(always)]
     pub fn material(&self, i: usize) -> Option<u32> {
         if i >= self.verts.len() {
             return None;
         }
-        let k = match self.starts.len() {
-            1 => 1,
-            _ => self.starts.partition_point(|&s| s as usize <= i),
+        // The run is the last one starting at or before i (k = 0: none, and `get` says so).
+        let k = match self.starts.as_slice() {
+            [s] => (*s as usize <= i) as usize,
+            starts => starts.partition_point(|&s| s as usize <= i),
         };
-        (k > 0 && self.starts[0] as usize <= i).then(|| self.materials[k - 1])
+        self.materials.get(k.wrapping_sub(1)).copied()
     }
 
     /// Triangle `i` with its material (None when there is no such triangle or it has none).
@@ -637,5 +638,86 @@ impl Scene {
         let dpdu = (e1 * d2.y - e2 * d1.y) / det;
         let dpdv = (e2 * d1.x - e1 * d2.x) / det;
         (dpdu.is_finite() && dpdv.is_finite()).then_some((dpdu, -dpdv))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A per-triangle material list (what the runs replace), the reference for the checks.
+    fn per_triangle(t: &Triangles) -> Vec<Option<u32>> {
+        (0..t.len() + 2).map(|i| t.material(i)).collect()
+    }
+
+    #[test]
+    fn material_runs_answer_what_was_pushed() {
+        // Materials in runs, repeats, single triangles, back to an earlier material.
+        let mats = [0u32, 0, 0, 3, 3, 1, 0, 0, 7, 7, 7, 7, 2];
+        let mut t = Triangles::default();
+        for (i, &m) in mats.iter().enumerate() {
+            t.push(Triangle { v: [i as u32, 0, 1], material: m });
+        }
+        let mut want: Vec<Option<u32>> = mats.iter().map(|&m| Some(m)).collect();
+        want.extend([None, None]);
+        assert_eq!(per_triangle(&t), want);
+        // Equal neighbours merge: one run per change.
+        assert_eq!(t.runs().count(), 6);
+        assert_eq!(t.iter_with_materials().map(|x| x.material).collect::<Vec<_>>(), mats);
+        assert_eq!(t.triangle(4), Some(Triangle { v: [4, 0, 1], material: 3 }));
+        assert_eq!(t.triangle(13), None);
+        // Collecting gives the same as pushing.
+        let c: Triangles = mats.iter().enumerate().map(|(i, &m)| Triangle { v: [i as u32, 0, 1], material: m }).collect();
+        assert_eq!(c, t);
+        // Truncating inside a run and at a run start.
+        for n in [0, 1, 3, 5, 9, 13] {
+            let mut u = t.clone();
+            u.truncate(n);
+            assert_eq!(u.len(), n);
+            let mut w: Vec<Option<u32>> = mats[..n].iter().map(|&m| Some(m)).collect();
+            w.extend([None, None]);
+            assert_eq!(per_triangle(&u), w, "truncate({n})");
+            // And pushing again continues correctly.
+            u.push(Triangle { v: [0; 3], material: 9 });
+            assert_eq!(u.material(n), Some(9));
+            assert_eq!(u.iter_with_materials().count(), n + 1);
+        }
+    }
+
+    #[test]
+    fn assigned_runs_cover_unassigned_triangles() {
+        let mut t = Triangles::default();
+        t.push(Triangle { v: [0; 3], material: 4 });
+        for _ in 0..5 {
+            t.push_unassigned([1; 3]);
+        }
+        // Two models: triangles 1..3 and 3..6; an empty model between them assigns nothing.
+        t.assign(1, 4);
+        t.assign(3, 4);
+        t.assign(3, 5);
+        t.assign(6, 8);
+        assert_eq!(per_triangle(&t), vec![Some(4), Some(4), Some(4), Some(5), Some(5), Some(5), None, None]);
+        assert_eq!(t.runs().collect::<Vec<_>>(), vec![(0, 4), (3, 5)]);
+        // Unassigned triangles with no run before them have no material.
+        let mut u = Triangles::default();
+        u.push_unassigned([0; 3]);
+        assert_eq!(u.material(0), None);
+        assert_eq!(u.iter_with_materials().next().map(|x| x.material), Some(u32::MAX));
+    }
+
+    #[test]
+    fn validate_reports_the_first_bad_triangle() {
+        let mut s = Scene { positions: vec![Vec3::ZERO; 3], materials: vec![Material::default(); 2], ..Default::default() };
+        s.triangles.push(Triangle { v: [0, 1, 2], material: 1 });
+        s.triangles.push(Triangle { v: [0, 1, 2], material: 2 });
+        s.triangles.push(Triangle { v: [0, 1, 7], material: 0 });
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("scene.triangles[1]") && e.contains("material: 2"), "{e}");
+        s.triangles.truncate(1);
+        s.triangles.push(Triangle { v: [0, 1, 7], material: 0 });
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("scene.triangles[1]") && e.contains("v: [0, 1, 7]"), "{e}");
+        s.triangles.truncate(1);
+        assert!(s.validate().is_ok());
     }
 }
