@@ -198,7 +198,10 @@ fn load(input: Input, path: &Path, transform: &LoadTransform, scene: &mut Scene,
     let mut fast = None;
     if !hooks.tobj_only {
         let mut parser = fast::Parser::new(&loader);
-        parser.reserve(c.positions as usize, c.texcoords as usize, c.normals as usize);
+        // `vt`/`vn` lines are not in the memory estimate: reserve no more of them than of
+        // positions (which are), so a file of nothing but `vn` lines cannot make us reserve
+        // what the check did not allow (beyond that the arrays grow as they always did).
+        parser.reserve(c.positions as usize, c.texcoords.min(c.positions) as usize, c.normals.min(c.positions) as usize);
         let mut sink = SceneSink::new(scene, frame, path);
         let flow = input.lines(path, hooks.chunk_bytes, |l, t| match parser.feed(l, t, &mut sink) {
             Some(()) => ControlFlow::Continue(()),
