@@ -61,7 +61,7 @@ pub(crate) const TEXTURE_BYTES_PER_TEXEL: u64 = 8 + 12 + 12;
 /// material is a run of `scene::Triangles`, 16 B with a per-triangle id before) and
 /// up to three unshared vertices (position 12 + normal 12 + uv 8 = 32 B each, 96 B). BVH build
 /// (obvhs): its triangle copy (36 B), PLOC build arrays and the wide BVH (measured peak: see
-/// README, ~250 B/triangle), then our reordered copy (48 B) and ids (4 B). 512 B covers the sum
+/// README, ~250 B/triangle), then the leaf triangles (36 B, `accel/leaf.rs`) and ids (4 B). 512 B covers the sum
 /// with margin.
 pub(crate) const BYTES_PER_TRIANGLE: u64 = 512;
 
