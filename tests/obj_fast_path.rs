@@ -9,6 +9,9 @@
 //! and forth, corners without uv or normal, CRLF endings, comments, indentation, empty objects).
 
 use std::path::{Path, PathBuf};
+mod common;
+use common::obj_gen::{random_obj, ObjFlavour};
+use common::Rng;
 use tiltlens::scene::obj::{parse_both_for_test, ParsedModel};
 
 fn root() -> PathBuf {
@@ -57,87 +60,6 @@ fn bundled_obj_files_parse_the_same() {
     }
 }
 
-/// Deterministic generator (splitmix64): same files on every run.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    fn num(&mut self) -> String {
-        // Mixed notations that f32 parsing must round the same way in both parsers.
-        let x = (self.next() >> 11) as f64 / (1u64 << 53) as f64 * 2000.0 - 1000.0;
-        match self.below(7) {
-            0 => format!("{x:.6}"),
-            5 => format!("{x:.4}"),
-            6 => format!("{:.2}", x / 10.0),
-            1 => format!("{x:e}"),
-            2 => format!("{}", x as i64),
-            3 => format!("{x:.17}"),
-            _ => format!("{:.3}", x / 1e3),
-        }
-    }
-}
-
-/// A random OBJ of the subset; `materials` names usable by `usemtl` (some unknown on purpose).
-fn random_obj(rng: &mut Rng) -> String {
-    let mut s = String::from("# generated\n");
-    let (mut nv, mut nt, mut nn) = (0usize, 0usize, 0usize);
-    let nl = |rng: &mut Rng| if rng.below(4) == 0 { "\r\n" } else { "\n" };
-    if rng.below(2) == 0 {
-        s += "mtllib quad.mtl\n";
-    }
-    for _ in 0..rng.below(60) + 5 {
-        match rng.below(12) {
-            0..=2 => {
-                s += &format!("v {} {} {}{}", rng.num(), rng.num(), rng.num(), nl(rng));
-                nv += 1;
-            }
-            3 => {
-                s += &format!("vn {} {} {}{}", rng.num(), rng.num(), rng.num(), nl(rng));
-                nn += 1;
-            }
-            4 => {
-                s += &format!("{}vt {} {}{}", if rng.below(3) == 0 { "  " } else { "" }, rng.num(), rng.num(), nl(rng));
-                nt += 1;
-            }
-            5..=8 if nv > 0 => {
-                // One corner form per face or a mix, 3 to 6 corners.
-                let n = 3 + rng.below(4);
-                let form = rng.below(5);
-                let mut f = String::from("f");
-                for _ in 0..n {
-                    let v = rng.below(nv) + 1;
-                    let t = if nt > 0 { rng.below(nt) + 1 } else { 0 };
-                    let m = if nn > 0 { rng.below(nn) + 1 } else { 0 };
-                    let pick = if form == 4 { rng.below(4) } else { form };
-                    f += &match (pick, t > 0, m > 0) {
-                        (1, true, _) => format!(" {v}/{t}"),
-                        (2, _, true) => format!(" {v}//{m}"),
-                        (3, true, true) => format!(" {v}/{t}/{m}"),
-                        _ => format!(" {v}"),
-                    };
-                }
-                s += &f;
-                s += nl(rng);
-            }
-            9 => s += &format!("{} part{}{}", ["o", "g"][rng.below(2)], rng.below(3), nl(rng)),
-            10 => s += &format!("usemtl {}{}", ["Checker", "Glow", "Missing"][rng.below(3)], nl(rng)),
-            _ => s += ["s 0\n", "# comment\n", "\n", "s off\n", "vp 0.5\n"][rng.below(5)],
-        }
-    }
-    if rng.below(3) == 0 {
-        s += "o empty_tail\n";
-    }
-    s
-}
-
 #[test]
 fn generated_obj_files_parse_the_same() {
     // MTL lookups resolve beside this path (tests/data has quad.mtl).
@@ -145,7 +67,7 @@ fn generated_obj_files_parse_the_same() {
     let mut rng = Rng(13);
     let mut tris = 0;
     for k in 0..300 {
-        let text = random_obj(&mut rng);
+        let text = random_obj(&mut rng, ObjFlavour::Subset);
         tris += check_same(text.as_bytes(), &path, &format!("generated file {k}:\n{text}"));
     }
     // The generator must actually produce faces (a broken one would pass vacuously).

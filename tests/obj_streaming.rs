@@ -8,6 +8,9 @@
 
 use glam::DMat4;
 use std::path::{Path, PathBuf};
+mod common;
+use common::obj_gen::{random_obj, ObjFlavour};
+use common::Rng;
 use tiltlens::scene::obj::{load_obj_for_test, ObjInfo};
 use tiltlens::scene::{LoadTransform, Scene};
 
@@ -52,87 +55,6 @@ fn check(text: &[u8], path: &Path, t: &LoadTransform, scene: &Scene, what: &str)
     reference
 }
 
-/// Deterministic generator (splitmix64).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-    fn num(&mut self) -> String {
-        let x = (self.next() >> 11) as f64 / (1u64 << 53) as f64 * 2000.0 - 1000.0;
-        match self.below(4) {
-            0 => format!("{x:.6}"),
-            1 => format!("{x:e}"),
-            2 => format!("{}", x as i64),
-            _ => format!("{:.3}", x / 1e3),
-        }
-    }
-}
-
-/// A random OBJ: mostly the fast parser's subset (corner forms mixed within faces, so some
-/// models have normals or uvs on only some vertices), objects and materials switched, CRLF and
-/// LF, sometimes no final newline, sometimes a statement only `tobj` reads (a relative index)
-/// late in the file.
-fn random_obj(rng: &mut Rng) -> String {
-    let mut s = String::from("# generated\n");
-    let (mut nv, mut nt, mut nn) = (0usize, 0usize, 0usize);
-    let nl = |rng: &mut Rng| if rng.below(4) == 0 { "\r\n" } else { "\n" };
-    if rng.below(2) == 0 {
-        s += "mtllib quad.mtl\n";
-    }
-    for _ in 0..rng.below(80) + 5 {
-        match rng.below(13) {
-            0..=2 => {
-                s += &format!("v {} {} {}{}", rng.num(), rng.num(), rng.num(), nl(rng));
-                nv += 1;
-            }
-            3 => {
-                s += &format!("vn {} {} {}{}", rng.num(), rng.num(), rng.num(), nl(rng));
-                nn += 1;
-            }
-            4 => {
-                s += &format!("vt {} {}{}", rng.num(), rng.num(), nl(rng));
-                nt += 1;
-            }
-            5..=8 if nv > 0 => {
-                let n = 3 + rng.below(3);
-                let form = rng.below(5);
-                let mut f = String::from("f");
-                for _ in 0..n {
-                    let v = rng.below(nv) + 1;
-                    let t = if nt > 0 { rng.below(nt) + 1 } else { 0 };
-                    let m = if nn > 0 { rng.below(nn) + 1 } else { 0 };
-                    let pick = if form == 4 { rng.below(4) } else { form };
-                    f += &match (pick, t > 0, m > 0) {
-                        (1, true, _) => format!(" {v}/{t}"),
-                        (2, _, true) => format!(" {v}//{m}"),
-                        (3, true, true) => format!(" {v}/{t}/{m}"),
-                        _ => format!(" {v}"),
-                    };
-                }
-                s += &f;
-                s += nl(rng);
-            }
-            9 => s += &format!("{} part{}{}", ["o", "g"][rng.below(2)], rng.below(3), nl(rng)),
-            10 => s += &format!("usemtl {}{}", ["Checker", "Glow", "Missing"][rng.below(3)], nl(rng)),
-            11 if nv > 2 && rng.below(8) == 0 => s += "f -1 -2 -3\n",
-            _ => s += ["s 0\n", "# comment\n", "\n", "   \n"][rng.below(4)],
-        }
-    }
-    if rng.below(3) == 0 {
-        // No final newline.
-        s.truncate(s.trim_end().len());
-    }
-    s
-}
-
 /// A scene that already holds an OBJ (normals and uvs present before the load).
 fn preloaded() -> Scene {
     let mut s = Scene::default();
@@ -147,7 +69,7 @@ fn generated_files_load_the_same_at_every_chunk_size() {
     let mut rng = Rng(29);
     let (mut tris, mut errors, mut mixed) = (0, 0, 0);
     for k in 0..150 {
-        let text = random_obj(&mut rng);
+        let text = random_obj(&mut rng, ObjFlavour::Streaming);
         let t = if k % 3 == 0 { mirrored } else { LoadTransform::new(1.0) };
         let scene = if k % 4 == 0 { preloaded() } else { Scene::default() };
         match check(text.as_bytes(), &path, &t, &scene, &format!("generated file {k}:\n{text}")) {

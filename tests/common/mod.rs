@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod mesh;
+pub mod obj_gen;
 pub mod rays;
 
 /// SplitMix64. `Rng(seed)` uses the seed as is; [`Rng::new`] mixes it first.
