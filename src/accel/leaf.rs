@@ -120,9 +120,7 @@ impl LeafTris {
     /// Lane `j` of the leaf `(first, count)`, as the scalar test takes it.
     #[inline(always)]
     pub(super) fn in_leaf(&self, first: usize, count: usize, j: usize) -> TriData {
-        let d = &self.data[9 * first..9 * first + 9 * count];
-        let c = |k: usize| d[k * count + j];
-        TriData { v0: Vec3A::new(c(0), c(1), c(2)), e1: Vec3A::new(c(3), c(4), c(5)), e2: Vec3A::new(c(6), c(7), c(8)) }
+        lane(self.block(first, count), count, j)
     }
 
     /// BVH-order triangle `i`.
@@ -149,8 +147,7 @@ impl LeafTris {
 }
 
 /// Lane `j` of a leaf's [`LeafTris::block`] (`count` triangles), as the scalar test takes it
-/// ([`LeafTris::in_leaf`] without the per-element bounds checks: the traversal calls it for
-/// every candidate).
+/// (one bounds check for the whole gather: the traversal calls it for every candidate).
 #[inline(always)]
 pub(super) fn lane(block: &[f32], count: usize, j: usize) -> TriData {
     assert!(j < count && block.len() >= 9 * count);
