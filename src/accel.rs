@@ -17,6 +17,8 @@
 //!   with a portable scalar fallback; triangle data is stored leaf by leaf in BVH order as
 //!   structure of arrays ([`leaf`]), with a four-lane pre-test of each leaf before the exact
 //!   scalar test, and the next children are prefetched.
+//! - Scenes of at most 16 triangles (the card scenes) skip the tree: all triangles in one
+//!   eight-lane test ([`tiny`]), the same answers bit for bit.
 //!
 //! Triangle test: Möller–Trumbore ("Fast, Minimum Storage Ray/Triangle Intersection", 1997),
 //! double-sided, inclusive edges (u ≥ 0, v ≥ 0, u + v ≤ 1, so a ray through a shared edge hits
@@ -40,6 +42,7 @@ use obvhs::BvhBuildParams;
 mod build;
 mod bvh8;
 mod leaf;
+mod tiny;
 
 /// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
 /// barycentrics of the hit point (`p = (1 − u − v)·p0 + u·p1 + v·p2`).
@@ -310,6 +313,9 @@ pub struct Accel {
     /// Triangle data leaf by leaf in BVH order, and the BVH order → scene id map
     /// (`tris.get(i)` is scene triangle `tris.scene_id(i)`).
     tris: leaf::LeafTris,
+    /// Every triangle in eight-lane blocks when the scene has at most
+    /// [`tiny::MAX_TRIANGLES`] (queried without the tree, see [`tiny`]).
+    tiny: Option<tiny::TinyTris>,
     node_test: NodeTest,
     triangle_count: usize,
     dropped: DroppedTriangles,
@@ -556,6 +562,7 @@ impl Accel {
                 nodes: Vec::new(),
                 traversal: Traversal::Bvh8,
                 tris: leaf::LeafTris::default(),
+                tiny: None,
                 node_test,
                 triangle_count,
                 dropped,
@@ -594,7 +601,8 @@ impl Accel {
         let tris = leaf::LeafTris::new(&nodes, tri_ids, |i| tri_data(scene, i as usize)).ok_or_else(|| {
             Error::invalid("scene.triangles", format!("{n} triangles"), "internal: the BVH's leaves do not partition the triangles")
         })?;
-        Ok(Accel { bvh, nodes, traversal: Traversal::Bvh8, tris, node_test, triangle_count, dropped })
+        let tiny = tiny::TinyTris::new(&tris);
+        Ok(Accel { bvh, nodes, traversal: Traversal::Bvh8, tris, tiny, node_test, triangle_count, dropped })
     }
 
     /// Surface-area cost of the eight-wide tree (quality figure; see `bvh8::sah_cost`).
@@ -619,6 +627,20 @@ impl Accel {
     #[doc(hidden)]
     pub fn force_scalar_node_test(&mut self) {
         self.node_test = NodeTest::Scalar;
+    }
+
+    /// Walk the tree even in a scene small enough for the all-triangles test (tests compare the
+    /// two answers bit for bit).
+    // Test/bench hook, hidden from the docs: it needs the Accel's private fields, so it lives here.
+    #[doc(hidden)]
+    pub fn disable_tiny_path(&mut self) {
+        self.tiny = None;
+    }
+
+    /// Whether queries take the all-triangles test instead of the tree walk.
+    #[doc(hidden)]
+    pub fn uses_tiny_path(&self) -> bool {
+        self.tiny.is_some() && self.node_test != NodeTest::Scalar && self.traversal == Traversal::Bvh8
     }
 
     /// Choose the traversal. [`Traversal::Cwbvh`] needs the compressed tree
@@ -669,6 +691,15 @@ impl Accel {
         }
         if !(ray.origin.is_finite() && ray.dir.is_finite()) || ray.dir == Vec3::ZERO || !(ray.tmin < ray.tmax) {
             return None;
+        }
+        // A scene of a few triangles: all of them at once (`tiny`), unless two tie.
+        #[cfg(target_arch = "x86_64")]
+        if let (Some(tiny), Traversal::Bvh8, NodeTest::Avx2) = (&self.tiny, self.traversal, self.node_test) {
+            // SAFETY: NodeTest::Avx2 is chosen only when the CPU reports avx2 and fma.
+            let answer = unsafe { tiny.query::<ANY>(ray.origin.into(), ray.dir.into(), ray.tmin.max(0.0), ray.tmax) };
+            if let tiny::Answer::Found(res) = answer {
+                return res.map(|(t, p, u, v)| Hit { t, triangle: self.tris.scene_id(p as usize), u, v });
+            }
         }
         let res = match (self.traversal, self.node_test, self.bvh.as_ref()) {
             // SAFETY: Avx2 is chosen only when the CPU reports avx2 and fma.

@@ -1,0 +1,162 @@
+//! Scenes of at most [`MAX_TRIANGLES`] triangles (the bundled card scenes have six): every
+//! triangle tested at once, eight lanes per AVX2 instruction, instead of walking the tree.
+//!
+//! Why (issue 13, README "Speed"): on the card frames the tree is one node over a few leaves,
+//! and the walk (ray set-up, the eight-wide box test, sorting the children, one four-lane leaf
+//! pre-test per leaf, the stack) costs more than testing all six triangles in one eight-wide
+//! block. "Model only what a scene needs": a scene this small needs no hierarchy.
+//!
+//! Exactness (the same answer as [`super::bvh8::traverse`], bit for bit, so every image stays
+//! byte-identical): the eight-wide test computes exactly the scalar test's operations per lane
+//! (the same arithmetic as [`super::leaf::candidates_sse`], see `super::leaf`), so its lanes are
+//! a superset of the scalar hits; each candidate is then tested by [`super::intersect_tri`]
+//! against the query's own `tmax`. The closest hit is then the one of least `t`, as the tree walk
+//! returns (its box culling is conservative). Only at an exact tie (two triangles at the same
+//! `t`) does the walk's visiting order decide; there this module answers "undecided" and the
+//! caller walks the tree. Any-hit queries return the first candidate the scalar test confirms
+//! (the caller only asks whether one exists).
+//!
+//! Triangles are kept in BVH order (index `i` here is BVH-order index `i`), as nine arrays of
+//! [`LANES`]-float blocks (v0 x, y, z, e1 x, y, z, e2 x, y, z); lanes past the last triangle hold
+//! a degenerate triangle (all zero: det = 0, u = NaN), which no ordered comparison passes.
+
+use super::leaf::LeafTris;
+use super::intersect_tri;
+use glam::Vec3A;
+
+/// Largest scene this path takes (two eight-lane blocks).
+pub(super) const MAX_TRIANGLES: usize = 16;
+/// Lanes per block.
+const LANES: usize = 8;
+
+/// All triangles as blocks of eight lanes (see the module docs).
+#[derive(Debug, Default)]
+pub(super) struct TinyTris {
+    /// Per block: nine arrays of [`LANES`] floats.
+    blocks: Vec<[[f32; LANES]; 9]>,
+    len: usize,
+}
+
+/// What a tiny query found.
+pub(super) enum Answer {
+    /// The closest (or any) hit as (t, BVH-order triangle, u, v), or no hit.
+    Found(Option<(f32, u32, f32, f32)>),
+    /// Two triangles at the same closest `t`: the tree walk's visiting order decides.
+    Tie,
+}
+
+impl TinyTris {
+    /// The blocks for a tree's triangles, or None when there are more than [`MAX_TRIANGLES`].
+    pub(super) fn new(tris: &LeafTris) -> Option<TinyTris> {
+        let n = tris.len();
+        if n == 0 || n > MAX_TRIANGLES {
+            return None;
+        }
+        let mut blocks = vec![[[0f32; LANES]; 9]; n.div_ceil(LANES)];
+        for i in 0..n {
+            let t = tris.get(i);
+            let b = &mut blocks[i / LANES];
+            for (k, x) in [t.v0, t.e1, t.e2].iter().flat_map(|v| v.to_array()).enumerate() {
+                b[k][i % LANES] = x;
+            }
+        }
+        Some(TinyTris { blocks, len: n })
+    }
+
+    /// The triangle at BVH-order index `i`, as the scalar test takes it.
+    #[inline(always)]
+    fn tri(&self, i: usize) -> super::TriData {
+        let b = &self.blocks[i / LANES];
+        let l = i % LANES;
+        super::TriData {
+            v0: Vec3A::new(b[0][l], b[1][l], b[2][l]),
+            e1: Vec3A::new(b[3][l], b[4][l], b[5][l]),
+            e2: Vec3A::new(b[6][l], b[7][l], b[8][l]),
+        }
+    }
+
+    /// Closest (or with `ANY`, any) hit with `t ∈ [tmin, tmax)`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 (the caller checked, as for the tree walk's AVX2 node test).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn query<const ANY: bool>(&self, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Answer {
+        let mut best: Option<(f32, u32, f32, f32)> = None;
+        let mut tie = false;
+        for (bi, b) in self.blocks.iter().enumerate() {
+            // SAFETY: AVX2 is enabled for this function (the caller's contract).
+            let mut cand = unsafe { candidates_avx2(b, o, d, tmin, tmax) };
+            while cand != 0 {
+                let j = cand.trailing_zeros() as usize;
+                cand &= cand - 1;
+                let i = bi * LANES + j;
+                debug_assert!(i < self.len);
+                // Against the query's tmax, not the best so far: an equal t must be seen.
+                if let Some((t, u, v)) = intersect_tri(&self.tri(i), o, d, tmin, tmax) {
+                    if ANY {
+                        return Answer::Found(Some((t, i as u32, u, v)));
+                    }
+                    match best {
+                        Some((bt, ..)) if t > bt => {}
+                        Some((bt, ..)) if t == bt => tie = true,
+                        _ => {
+                            best = Some((t, i as u32, u, v));
+                            tie = false;
+                        }
+                    }
+                }
+            }
+        }
+        if tie {
+            Answer::Tie
+        } else {
+            Answer::Found(best)
+        }
+    }
+}
+
+/// Lanes of one block that pass Möller–Trumbore's `u`, `v`, `u + v` and `t ∈ [tmin, tmax)`
+/// tests: [`super::leaf::candidates_sse`]'s arithmetic on eight lanes (no FMA).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn candidates_avx2(b: &[[f32; LANES]; 9], o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> u32 {
+    use std::arch::x86_64::*;
+    // SAFETY: AVX2 is enabled for this function; every load reads one 8-float array of `b`.
+    unsafe {
+        let ld = |k: usize| _mm256_loadu_ps(b[k].as_ptr());
+        let (v0x, v0y, v0z) = (ld(0), ld(1), ld(2));
+        let (e1x, e1y, e1z) = (ld(3), ld(4), ld(5));
+        let (e2x, e2y, e2z) = (ld(6), ld(7), ld(8));
+        let (dx, dy, dz) = (_mm256_set1_ps(d.x), _mm256_set1_ps(d.y), _mm256_set1_ps(d.z));
+        let (ox, oy, oz) = (_mm256_set1_ps(o.x), _mm256_set1_ps(o.y), _mm256_set1_ps(o.z));
+        let mul = |a, b| _mm256_mul_ps(a, b);
+        let sub = |a, b| _mm256_sub_ps(a, b);
+        let add = |a, b| _mm256_add_ps(a, b);
+        // pvec = d × e2 (glam's cross: x = a.y·b.z − a.z·b.y, …)
+        let px = sub(mul(dy, e2z), mul(dz, e2y));
+        let py = sub(mul(dz, e2x), mul(dx, e2z));
+        let pz = sub(mul(dx, e2y), mul(dy, e2x));
+        // det = e1 · pvec, summed (x + y) + z as glam's dot
+        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+        let (sx, sy, sz) = (sub(ox, v0x), sub(oy, v0y), sub(oz, v0z));
+        let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
+        // q = s × e1
+        let qx = sub(mul(sy, e1z), mul(sz, e1y));
+        let qy = sub(mul(sz, e1x), mul(sx, e1z));
+        let qz = sub(mul(sx, e1y), mul(sy, e1x));
+        let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
+        let t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
+        let one = _mm256_set1_ps(1.0);
+        let zero = _mm256_setzero_ps();
+        // Ordered comparisons: NaN lanes (padding, det = 0) fail, as the scalar test's do.
+        let ge = |a, b| _mm256_cmp_ps::<_CMP_GE_OQ>(a, b);
+        let le = |a, b| _mm256_cmp_ps::<_CMP_LE_OQ>(a, b);
+        let ok = _mm256_and_ps(ge(u, zero), le(u, one));
+        let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(v, zero), le(add(u, v), one)));
+        let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(t, _mm256_set1_ps(tmin)), _mm256_cmp_ps::<_CMP_LT_OQ>(t, _mm256_set1_ps(tmax))));
+        _mm256_movemask_ps(ok) as u32
+    }
+}
