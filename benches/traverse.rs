@@ -26,6 +26,13 @@
 //! traversals and builds only the trees they need (reference/embree/count_cache_misses.sh, A/B
 //! timings of two builds).
 //!
+//! Packets (`Accel::intersect_packet` / `occluded_packet`): `packet64` on the coherent set
+//! re-ordered into 8 x 8 pixel tiles of eight 4 x 2 groups, and on the shadow set in the tiles of
+//! their pixels (pixels whose camera ray missed get an invalid ray, not counted), with
+//! `bvh8_avx2_tiled` (single rays in the same order) beside it; every packet answer is first
+//! checked against the single ray (`AGREE` lines). Their `--limit` takes evenly strided whole
+//! tiles; `--count` counts them in `trace_packets_K` / `trace_tiled_K` (K = 0 coherent, 1 shadow).
+//!
 //! Prints `RESULT tiltlens <traversal> <set> <Mrays/s>` lines (one per round) and the build
 //! figures; `--write DIR` also writes `mesh.bin`, `rays_<set>.bin` and `hits_<set>.bin` (the
 //! default traversal's answers) for the Embree harness (formats in reference/embree/README.md).
@@ -251,6 +258,174 @@ fn cpu_seconds() -> f64 {
     ts.sec as f64 + ts.nsec as f64 * 1e-9
 }
 
+/// Rays per 8 x 8 pixel tile (one packet).
+const TILE_RAYS: usize = 64;
+
+/// The coherent and shadow sets in packet order: 8 x 8 pixel tiles of the 1024 x 1024 grid,
+/// tile by tile, each tile as eight 4 x 2 pixel groups of eight rays (`Accel::intersect_packet`'s
+/// groups). Shadow rays belong to the pixels whose camera ray hits (one per hit, in pixel order);
+/// a tile's pixels without one get an invalid ray (tmin = tmax = 0, answered "unoccluded" by every
+/// traversal without tracing) and are not counted. Returns (set, rays, real ray count).
+fn tiled_sets(sets: &[(&'static str, Vec<Ray>)], accel: &Accel) -> Vec<(&'static str, Vec<Ray>, usize)> {
+    const RES: usize = 1024;
+    let coherent = &sets[0].1;
+    let shadow = &sets[2].1;
+    if coherent.len() != RES * RES {
+        return Vec::new();
+    }
+    // Packet position of pixel (x, y).
+    let order = |x: usize, y: usize| {
+        let tile = (y / 8) * (RES / 8) + x / 8;
+        let (lx, ly) = (x % 8, y % 8);
+        tile * TILE_RAYS + ((ly / 2) * 2 + lx / 4) * 8 + (ly % 2) * 4 + lx % 4
+    };
+    let mut cam = vec![coherent[0]; RES * RES];
+    let none = Ray { origin: Vec3::ZERO, dir: Vec3::Z, tmin: 0.0, tmax: 0.0 };
+    let mut sh = vec![none; RES * RES];
+    let hit: Vec<bool> = coherent.par_iter().map(|r| accel.intersect(r).is_some()).collect();
+    let mut next = 0;
+    for y in 0..RES {
+        for x in 0..RES {
+            let p = y * RES + x;
+            cam[order(x, y)] = coherent[p];
+            if hit[p] {
+                if let Some(r) = shadow.get(next) {
+                    sh[order(x, y)] = *r;
+                }
+                next += 1;
+            }
+        }
+    }
+    let mut out = vec![("coherent", cam, RES * RES)];
+    if next == shadow.len() {
+        out.push(("shadow", sh, shadow.len()));
+    } else {
+        eprintln!("shadow rays ({}) do not match the camera hits ({next}): no shadow packets", shadow.len());
+    }
+    out
+}
+
+/// One pass of the packet traversal over a tiled set; non-inlined per set for callgrind
+/// (`trace_packets_K`, K = 0 coherent, 1 shadow; `trace_tiled_K` the single-ray traversal on
+/// the same order).
+macro_rules! trace_packets {
+    ($($name:ident = $k:literal),*) => {
+        $(
+            #[inline(never)]
+            fn $name(rays: &[Ray], f: &(dyn Fn(&[Ray]) -> f32 + Sync)) -> f32 {
+                rays.chunks(CHUNK).map(f).sum::<f32>() + std::hint::black_box($k as f32) * 0.0
+            }
+        )*
+    };
+}
+trace_packets!(trace_packets_0 = 0, trace_packets_1 = 1, trace_tiled_0 = 2, trace_tiled_1 = 3);
+
+thread_local! {
+    /// Answer buffers of the packet tracers, reused chunk after chunk (as a renderer would keep
+    /// one per thread), so that the timed pass measures traversal, not buffer set-up.
+    static HITS: std::cell::RefCell<Vec<Option<tiltlens::accel::Hit>>> = const { std::cell::RefCell::new(Vec::new()) };
+    static OCCLUDED: std::cell::RefCell<Vec<bool>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Packet traversal (`packet64`) and the single-ray traversal in the same tile order
+/// (`bvh8_avx2_tiled`) on the tiled sets: answers checked against single rays, then timed
+/// (`RESULT` / `CPU` lines, Mrays/s of the real rays) or counted (`--count`).
+fn packet_runs(
+    pool: &rayon::ThreadPool,
+    tiled: &[(&'static str, Vec<Ray>, usize)],
+    accel: &Accel,
+    count_mode: bool,
+    rounds: usize,
+    wanted: &dyn Fn(&str) -> bool,
+) {
+    for (si, (name, rays, real)) in tiled.iter().enumerate() {
+        let any = *name == "shadow";
+        // Agreement with single rays: hit/miss (or any-hit) and t bits must be equal; another
+        // triangle only at exactly the same t (counted).
+        let (differ, ties) = pool.install(|| {
+            rays.par_chunks(CHUNK)
+                .map(|c| {
+                    let (mut d, mut t) = (0usize, 0usize);
+                    if any {
+                        let mut o = vec![false; c.len()];
+                        accel.occluded_packet(c, &mut o).unwrap();
+                        d += c.iter().zip(&o).filter(|(r, &o)| accel.occluded(r) != o).count();
+                    } else {
+                        let mut h = vec![None; c.len()];
+                        accel.intersect_packet(c, &mut h).unwrap();
+                        for (r, h) in c.iter().zip(&h) {
+                            let s = accel.intersect(r);
+                            if s.map(|x| x.t.to_bits()) != h.map(|x| x.t.to_bits()) {
+                                d += 1;
+                            } else if let (Some(a), Some(b)) = (s, h) {
+                                if a.triangle != b.triangle {
+                                    t += 1;
+                                } else if (a.u.to_bits(), a.v.to_bits()) != (b.u.to_bits(), b.v.to_bits()) {
+                                    d += 1;
+                                }
+                            }
+                        }
+                    }
+                    (d, t)
+                })
+                .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+        });
+        println!("AGREE packet64 {name}: {real} rays, {differ} differ from single rays (hit/miss, t, u, v bits), {ties} other triangle at equal t");
+        type PTracer<'a> = (&'static str, Box<dyn Fn(&[Ray]) -> f32 + Sync + 'a>);
+        let mut tracers: Vec<PTracer> = Vec::new();
+        if any {
+            tracers.push(("packet64", Box::new(|c: &[Ray]| {
+                OCCLUDED.with_borrow_mut(|o| {
+                    o.resize(c.len(), false);
+                    accel.occluded_packet(c, o).unwrap();
+                    o.iter().filter(|&&x| x).count() as f32
+                })
+            })));
+            tracers.push(("bvh8_avx2_tiled", Box::new(|c: &[Ray]| c.iter().filter(|r| accel.occluded(r)).count() as f32)));
+        } else {
+            tracers.push(("packet64", Box::new(|c: &[Ray]| {
+                HITS.with_borrow_mut(|h| {
+                    h.resize(c.len(), None);
+                    accel.intersect_packet(c, h).unwrap();
+                    h.iter().map(|h| h.map_or(0.0, |h| h.t)).sum()
+                })
+            })));
+            tracers.push(("bvh8_avx2_tiled", Box::new(|c: &[Ray]| c.iter().map(|r| accel.intersect(r).map_or(0.0, |h| h.t)).sum())));
+        }
+        tracers.retain(|(t, _)| wanted(t));
+        if count_mode {
+            for (tname, f) in &tracers {
+                let (key, func): (usize, fn(&[Ray], &(dyn Fn(&[Ray]) -> f32 + Sync)) -> f32) = match (*tname, si) {
+                    ("packet64", 0) => (0, trace_packets_0),
+                    ("packet64", _) => (1, trace_packets_1),
+                    (_, 0) => (2, trace_tiled_0),
+                    _ => (3, trace_tiled_1),
+                };
+                let s = func(rays, f.as_ref());
+                let fname = if key < 2 { format!("trace_packets_{key}") } else { format!("trace_tiled_{}", key - 2) };
+                println!("COUNT {tname} {name} {fname} {real} rays (checksum {s})");
+            }
+            continue;
+        }
+        let run = |f: &(dyn Fn(&[Ray]) -> f32 + Sync)| -> (f64, f64) {
+            let (t0, c0) = (Instant::now(), cpu_seconds());
+            let s: f32 = pool.install(|| rays.par_chunks(CHUNK).map(f).sum());
+            std::hint::black_box(s);
+            (t0.elapsed().as_secs_f64(), cpu_seconds() - c0)
+        };
+        for (_, f) in &tracers {
+            run(f.as_ref());
+        }
+        for _ in 0..rounds {
+            for (tname, f) in &tracers {
+                let (s, c) = run(f.as_ref());
+                println!("RESULT tiltlens {tname} {name} {:.3}", *real as f64 / s / 1e6);
+                println!("CPU tiltlens {tname} {name} {:.3}", *real as f64 / c / 1e6);
+            }
+        }
+    }
+}
+
 fn main() {
     let threads: usize = arg("--threads").and_then(|s| s.parse().ok()).unwrap_or(2);
     let rounds: usize = arg("--rounds").and_then(|s| s.parse().ok()).unwrap_or(5);
@@ -318,6 +493,18 @@ fn main() {
         Some(s) => s,
         None => pool.install(|| ray_sets(&scene, &accel)),
     };
+    // The packet traversals' inputs, built from the full sets before `--limit` strides them.
+    let mut tiled = if wanted("packet64") || wanted("bvh8_avx2_tiled") { pool.install(|| tiled_sets(&sets, &accel)) } else { Vec::new() };
+    for (_, rays, real) in &mut tiled {
+        let tiles = rays.len() / TILE_RAYS;
+        let want = limit.div_ceil(TILE_RAYS);
+        if tiles > want {
+            let step = tiles as f64 / want as f64;
+            let picked: Vec<usize> = (0..want).map(|i| (i as f64 * step) as usize).collect();
+            *rays = picked.iter().flat_map(|&t| rays[t * TILE_RAYS..(t + 1) * TILE_RAYS].to_vec()).collect();
+            *real = rays.iter().filter(|r| r.tmin < r.tmax).count();
+        }
+    }
     // An evenly strided subset (rays are in image order: a prefix would be the top rows only).
     for (_, rays) in &mut sets {
         if rays.len() > limit {
@@ -329,6 +516,8 @@ fn main() {
         pool.install(|| write_files(Path::new(&dir), &scene, &sets, &accel));
         eprintln!("wrote mesh, rays and hits to {dir}");
     }
+
+    packet_runs(&pool, &tiled, &accel, count_mode, rounds, &wanted);
 
     type Tracer<'a> = (&'static str, Box<dyn Fn(&Ray) -> f32 + Sync + 'a>);
     for (si, (name, rays)) in sets.iter().enumerate() {

@@ -18,6 +18,9 @@
 //!   structure of arrays ([`leaf`]), with a four-lane pre-test of each leaf before the exact
 //!   scalar test, and the next children are prefetched.
 //!
+//! Packets of up to 64 coherent rays (camera rays of a pixel tile) go through [`packet`]'s
+//! interval-bounds traversal of the same tree: `Accel::intersect_packet` / `occluded_packet`.
+//!
 //! Triangle test: Möller–Trumbore ("Fast, Minimum Storage Ray/Triangle Intersection", 1997),
 //! double-sided, inclusive edges (u ≥ 0, v ≥ 0, u + v ≤ 1, so a ray through a shared edge hits
 //! at least one of the two triangles), returning barycentrics. A hit is rejected when `t` is
@@ -40,6 +43,7 @@ use obvhs::BvhBuildParams;
 mod build;
 mod bvh8;
 mod leaf;
+mod packet;
 
 /// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
 /// barycentrics of the hit point (`p = (1 − u − v)·p0 + u·p1 + v·p2`).

@@ -300,3 +300,215 @@ fn cwbvh_traversal_needs_the_kept_tree() {
     let e = a.set_traversal(Traversal::Cwbvh).unwrap_err().to_string();
     assert!(e.contains("traversal") && e.contains("build_for_comparison"), "{e}");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Packets (`Accel::intersect_packet` / `occluded_packet`, src/accel/packet.rs): every lane must
+// get what the single-ray query returns for that ray (same hit or miss and `t` bits; the same
+// triangle and `u`, `v` bits, or — only where another triangle is hit at exactly that `t`, a
+// shared edge or vertex — a triangle that is genuinely hit there; the same any-hit answer), and
+// the AVX2 and portable packet code must agree bit for bit, ties included (same visit order).
+// Each case also asserts how many rays went through the packet traversal (not the single-ray
+// fallback), so that a test cannot pass by never tracing a packet.
+
+/// A pinhole camera at `eye` looking along −z at `w` x `h` pixels (multiples of 8) covering
+/// half-angle `half`, in packet order: 8 x 8 tiles, each as eight 4 x 2 pixel groups.
+fn camera_packets(eye: Vec3, half: f32, w: usize, h: usize) -> Vec<Ray> {
+    let mut out = Vec::with_capacity(w * h);
+    for ty in (0..h).step_by(8) {
+        for tx in (0..w).step_by(8) {
+            for g in 0..8 {
+                for l in 0..8 {
+                    let (x, y) = (tx + (g % 2) * 4 + l % 4, ty + (g / 2) * 2 + l / 4);
+                    let dx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * half;
+                    let dy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * half;
+                    out.push(Ray::new(eye, Vec3::new(dx, dy, -1.0).normalize()));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Shadow rays from every camera hit (in the camera rays' packet order, misses skipped) to a
+/// random point of the square light of half-size `light_half` centred at `light`.
+fn shadow_packets(scene: &Scene, accel: &Accel, cam: &[Ray], light: Vec3, light_half: f32, rng: &mut Rng) -> Vec<Ray> {
+    cam.iter()
+        .filter_map(|r| {
+            let h = accel.intersect(r)?;
+            let t = scene.triangles[h.triangle as usize];
+            let p = t.v.map(|i| scene.positions[i as usize]);
+            let (x, err) = tiltlens::ray::surface_point(p[0], p[1], p[2], h.u, h.v);
+            let n = (p[1] - p[0]).cross(p[2] - p[0]).normalize();
+            let to = light + Vec3::new(rng.range_f32(-light_half, light_half), rng.range_f32(-light_half, light_half), 0.0);
+            let o = tiltlens::ray::offset_ray_origin(x, err, n, to - x);
+            Some(Ray { origin: o, dir: to - o, tmin: 0.0, tmax: 1.0 - 1e-4 })
+        })
+        .collect()
+}
+
+/// Packet answers against single rays on `scene` (AVX2 and portable builds); returns (rays the
+/// packet traversal traced, closest-hit ties where another triangle came back).
+fn check_packets(scene: &Scene, rays: &[Ray]) -> (usize, usize) {
+    let fast = Accel::build(scene).unwrap();
+    let mut portable = Accel::build(scene).unwrap();
+    portable.force_scalar_node_test();
+    let mut traced = [0usize; 2];
+    let mut hits = [vec![None; rays.len()], vec![None; rays.len()]];
+    let mut occ = [vec![false; rays.len()], vec![false; rays.len()]];
+    for (k, a) in [&fast, &portable].into_iter().enumerate() {
+        traced[k] = a.intersect_packet(rays, &mut hits[k]).unwrap();
+        let t_any = a.occluded_packet(rays, &mut occ[k]).unwrap();
+        assert_eq!(t_any, traced[k], "closest-hit and any-hit packets traced different rays");
+    }
+    assert_eq!(traced[0], traced[1], "AVX2 and portable packet code traced different rays");
+    let bits = |h: &Option<Hit>| h.map(|h| (h.t.to_bits(), h.triangle, h.u.to_bits(), h.v.to_bits()));
+    let mut ties = 0;
+    for (i, r) in rays.iter().enumerate() {
+        assert_eq!(bits(&hits[0][i]), bits(&hits[1][i]), "AVX2 and portable packets differ for {r:?}");
+        assert_eq!(occ[0][i], occ[1][i], "AVX2 and portable any-hit packets differ for {r:?}");
+        let s = fast.intersect(r);
+        let p = hits[0][i];
+        assert_eq!(p.map(|h| h.t.to_bits()), s.map(|h| h.t.to_bits()), "packet {p:?}, single ray {s:?} for {r:?}");
+        if let (Some(p), Some(s)) = (p, s) {
+            if p.triangle != s.triangle {
+                tie_is_real(scene, r, &p).unwrap();
+                ties += 1;
+            } else {
+                assert_eq!((p.u.to_bits(), p.v.to_bits()), (s.u.to_bits(), s.v.to_bits()), "barycentrics for {r:?}");
+            }
+        }
+        assert_eq!(occ[0][i], fast.occluded(r), "any-hit packet differs from the single ray for {r:?}");
+    }
+    (traced[0], ties)
+}
+
+fn sphere_scene(scale: f32, centre: Vec3) -> Scene {
+    let (positions, faces) = icosphere(5, scale, centre);
+    mesh_scene(positions, &faces)
+}
+
+#[test]
+fn packets_camera_and_shadow_rays_match_single_rays() {
+    let mut rng = Rng(21);
+    let scene = sphere_scene(1.0, Vec3::new(0.0, 0.0, -3.0));
+    // 256 x 256 pixels: an 8-pixel tile spans 0.028 in direction, inside the packet limit.
+    let cam = camera_packets(Vec3::ZERO, 0.45, 256, 256);
+    let (traced, _) = check_packets(&scene, &cam);
+    // Every camera packet shares origin and octant per quadrant tile and is coherent.
+    assert!(traced > cam.len() * 9 / 10, "{traced} of {} camera rays in packets", cam.len());
+    let accel = Accel::build(&scene).unwrap();
+    // A small distant light: coherent shadow packets (traced as packets) ...
+    let shadow = shadow_packets(&scene, &accel, &cam, Vec3::new(0.0, 30.0, -3.0), 0.2, &mut rng);
+    let (traced, _) = check_packets(&scene, &shadow);
+    assert!(shadow.len() > 1000 && traced > shadow.len() / 2, "{traced} of {} shadow rays in packets", shadow.len());
+    // ... a wide near one: spread directions, answered ray by ray (still the same answers).
+    let wide = shadow_packets(&scene, &accel, &cam, Vec3::new(0.0, 3.0, -3.0), 3.0, &mut rng);
+    let (traced, _) = check_packets(&scene, &wide);
+    assert!(traced < wide.len() / 10, "{traced} of {} wide-light shadow rays in packets", wide.len());
+}
+
+#[test]
+fn packets_random_and_invalid_lanes_match_single_rays() {
+    let mut rng = Rng(22);
+    let scene = sphere_scene(1.0, Vec3::ZERO);
+    // Scattered rays: mostly ray by ray.
+    let rays = random_rays(20_000, -1.5, 1.5, &mut rng);
+    check_packets(&scene, &rays);
+    // Bundles with spread origins and nearly parallel directions (packets, spread-origin bounds).
+    let mut bundles = Vec::new();
+    for _ in 0..200 {
+        let (c, d) = (rng.vec_in(-3.0, 3.0), rng.unit());
+        for _ in 0..64 {
+            let dir = (d + rng.vec_in(-0.01, 0.01)).normalize();
+            let mut r = Ray::new(c + rng.vec_in(-0.05, 0.05), dir);
+            if rng.f32() < 0.2 {
+                r.tmax = rng.range_f32(0.5, 4.0);
+            }
+            if rng.f32() < 0.1 {
+                r.tmin = rng.range_f32(0.0, 2.0);
+            }
+            bundles.push(r);
+        }
+    }
+    let (traced, _) = check_packets(&scene, &bundles);
+    assert!(traced > bundles.len() / 2, "{traced} of {} bundle rays in packets", bundles.len());
+    // Invalid and odd lanes inside camera packets: NaN / infinite origin or direction, zero
+    // direction, tmin ≥ tmax, negative tmin, another octant (answered ray by ray), ±0 direction
+    // components (traced in the packet: +0 and −0 count as the positive octant, as single rays do).
+    let mut cam = camera_packets(Vec3::new(0.0, 0.0, 3.0), 0.4, 256, 256);
+    for (i, r) in cam.iter_mut().enumerate() {
+        match i % 13 {
+            0 => r.origin.x = f32::NAN,
+            1 => r.dir.y = f32::INFINITY,
+            2 => r.dir = Vec3::ZERO,
+            3 => r.tmin = r.tmax,
+            4 => (r.tmin, r.tmax) = (2.5, 2.0),
+            5 => r.tmin = -1.0,
+            6 => r.dir.z = -r.dir.z,
+            // Zero components only near the image centre, where they keep the packet coherent.
+            7 | 9 if r.dir.x.abs() < 0.02 => r.dir.x = if i % 2 == 0 { 0.0 } else { -0.0 },
+            8 | 10 if r.dir.y.abs() < 0.02 => r.dir.y = if i % 2 == 0 { 0.0 } else { -0.0 },
+            _ => {}
+        }
+    }
+    let (traced, _) = check_packets(&scene, &cam);
+    assert!(traced > cam.len() / 2, "{traced} of {} camera rays in packets", cam.len());
+}
+
+#[test]
+fn packets_tiny_and_huge_scenes_match_single_rays() {
+    for scale in [1e-3f32, 1e6] {
+        let scene = sphere_scene(scale, Vec3::new(0.0, 0.0, -3.0 * scale));
+        let cam = camera_packets(Vec3::ZERO, 0.45, 256, 256);
+        let (traced, _) = check_packets(&scene, &cam);
+        assert!(traced > cam.len() * 9 / 10, "scale {scale}: {traced} of {} in packets", cam.len());
+    }
+}
+
+#[test]
+fn packets_grid_edges_and_vertices_match_single_rays() {
+    let scene = grid_scene();
+    // Packets from points above the grid aimed exactly at 8 x 8 blocks of grid vertices, edge
+    // midpoints and quad centres (multiples of 0.5): ties on nearly every ray.
+    let mut rng = Rng(23);
+    let mut rays = Vec::new();
+    for _ in 0..300 {
+        let (bx, by) = ((rng.next_u64() % 120) as f32 * 0.5, (rng.next_u64() % 120) as f32 * 0.5);
+        // Beside the block (one octant) and high enough that the block's 4-unit span stays inside
+        // the packet's direction limit.
+        let eye = Vec3::new(bx - rng.range_f32(0.5, 6.0), by - rng.range_f32(0.5, 6.0), rng.range_f32(100.0, 200.0));
+        for g in 0..8 {
+            for l in 0..8 {
+                let (x, y) = ((g % 2) * 4 + l % 4, (g / 2) * 2 + l / 4);
+                let target = Vec3::new(bx + x as f32 * 0.5, by + y as f32 * 0.5, 0.0);
+                rays.push(Ray::new(eye, target - eye));
+            }
+        }
+    }
+    let (traced, ties) = check_packets(&scene, &rays);
+    // Rays whose hit lies exactly on an edge or vertex (u = 0, v = 0 or u + v = 1): two to six
+    // triangles are hit at that t, so the returned one depends on the visit order.
+    let a = Accel::build(&scene).unwrap();
+    let on_edges = rays.iter().filter_map(|r| a.intersect(r)).filter(|h| h.u == 0.0 || h.v == 0.0 || h.u + h.v == 1.0).count();
+    eprintln!("grid packets: {} rays, {traced} in packets, {on_edges} hit an edge or vertex, {ties} got another triangle", rays.len());
+    assert!(traced > rays.len() * 9 / 10, "{traced} of {} grid rays in packets", rays.len());
+    assert!(on_edges > rays.len() / 2, "{on_edges} edge/vertex hits of {} rays", rays.len());
+}
+
+#[test]
+fn packets_refuse_mismatched_lengths() {
+    let scene = sphere_scene(1.0, Vec3::ZERO);
+    let a = Accel::build(&scene).unwrap();
+    let rays = camera_packets(Vec3::new(0.0, 0.0, 3.0), 0.4, 8, 8);
+    let mut hits = vec![None; 63];
+    let e = a.intersect_packet(&rays, &mut hits).unwrap_err().to_string();
+    assert!(e.contains("hits"), "{e}");
+    let mut occ = vec![false; 65];
+    assert!(a.occluded_packet(&rays, &mut occ).is_err());
+    // An empty scene and no rays.
+    let empty = Accel::build(&Scene::default()).unwrap();
+    let mut hits = vec![Some(Hit { t: 1.0, triangle: 0, u: 0.0, v: 0.0 }); 64];
+    assert_eq!(empty.intersect_packet(&rays, &mut hits).unwrap(), 0);
+    assert!(hits.iter().all(|h| h.is_none()));
+    assert_eq!(a.intersect_packet(&[], &mut []).unwrap(), 0);
+}

@@ -35,9 +35,9 @@ use std::mem::MaybeUninit;
 
 /// `child` word of a leaf: bit 31 set, triangle count (1..=3) in bits 29..31, first triangle
 /// (BVH order) in bits 0..29.
-const LEAF: u32 = 1 << 31;
-const COUNT_SHIFT: u32 = 29;
-const FIRST_MASK: u32 = (1 << COUNT_SHIFT) - 1;
+pub(super) const LEAF: u32 = 1 << 31;
+pub(super) const COUNT_SHIFT: u32 = 29;
+pub(super) const FIRST_MASK: u32 = (1 << COUNT_SHIFT) - 1;
 /// Most triangles a leaf index can address.
 pub(super) const MAX_TRIANGLES: usize = FIRST_MASK as usize;
 
@@ -46,8 +46,8 @@ pub(super) const MAX_TRIANGLES: usize = FIRST_MASK as usize;
 #[repr(C, align(32))]
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Node8 {
-    planes: [[f32; 8]; 6],
-    child: [u32; 8],
+    pub(super) planes: [[f32; 8]; 6],
+    pub(super) child: [u32; 8],
 }
 
 impl Node8 {
