@@ -319,6 +319,8 @@ macro_rules! trace_packets {
     };
 }
 trace_packets!(trace_packets_0 = 0, trace_packets_1 = 1, trace_tiled_0 = 2, trace_tiled_1 = 3);
+/// One of the `trace_packets_K` / `trace_tiled_K` passes.
+type PacketPass = fn(&[Ray], &(dyn Fn(&[Ray]) -> f32 + Sync)) -> f32;
 
 thread_local! {
     /// Answer buffers of the packet tracers, reused chunk after chunk (as a renderer would keep
@@ -395,7 +397,7 @@ fn packet_runs(
         tracers.retain(|(t, _)| wanted(t));
         if count_mode {
             for (tname, f) in &tracers {
-                let (key, func): (usize, fn(&[Ray], &(dyn Fn(&[Ray]) -> f32 + Sync)) -> f32) = match (*tname, si) {
+                let (key, func): (usize, PacketPass) = match (*tname, si) {
                     ("packet64", 0) => (0, trace_packets_0),
                     ("packet64", _) => (1, trace_packets_1),
                     (_, 0) => (2, trace_tiled_0),

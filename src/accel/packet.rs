@@ -231,6 +231,7 @@ struct Group {
 fn tri_candidates(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
     let (v0, e1, e2) = (tri.v0, tri.e1, tri.e2);
     let mut ok = [false; LANES];
+    #[allow(clippy::needless_range_loop)] // i is the lane of six parallel arrays
     for i in 0..LANES {
         let (dx, dy, dz) = (g.d[0][i], g.d[1][i], g.d[2][i]);
         let (px, py, pz) = (dy * e2.z - dz * e2.y, dz * e2.x - dx * e2.z, dx * e2.y - dy * e2.x);
