@@ -20,6 +20,9 @@
 //! - Scenes of at most 16 triangles (the card scenes) skip the tree: all triangles in one
 //!   eight-lane test ([`tiny`]), the same answers bit for bit.
 //!
+//! Packets of up to 64 coherent rays (camera rays of a pixel tile) go through [`packet`]'s
+//! interval-bounds traversal of the same tree: `Accel::intersect_packet` / `occluded_packet`.
+//!
 //! Triangle test: Möller–Trumbore ("Fast, Minimum Storage Ray/Triangle Intersection", 1997),
 //! double-sided, inclusive edges (u ≥ 0, v ≥ 0, u + v ≤ 1, so a ray through a shared edge hits
 //! at least one of the two triangles), returning barycentrics. A hit is rejected when `t` is
@@ -42,6 +45,7 @@ use obvhs::BvhBuildParams;
 mod build;
 mod bvh8;
 mod leaf;
+mod packet;
 mod tiny;
 
 /// The closest (or any) hit: ray parameter, triangle index in the scene's numbering and the
