@@ -28,6 +28,9 @@
 //! `tests/traversal_equivalence.rs` checks the AVX2 and portable paths bit for bit).
 
 use super::bvh8::{self, Node8};
+use super::lanes;
+#[cfg(target_arch = "x86_64")]
+use super::lanes::{Lanes, Sse4};
 use super::TriData;
 use glam::Vec3A;
 
@@ -160,73 +163,35 @@ pub(super) fn lane(block: &[f32], count: usize, j: usize) -> TriData {
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy)]
 pub(super) struct LeafRay {
-    o: [std::arch::x86_64::__m128; 3],
-    d: [std::arch::x86_64::__m128; 3],
-    tmin: std::arch::x86_64::__m128,
+    o: [Sse4; 3],
+    d: [Sse4; 3],
+    tmin: Sse4,
 }
 
 #[cfg(target_arch = "x86_64")]
 impl LeafRay {
     #[inline(always)]
     pub(super) fn new(o: Vec3A, d: Vec3A, tmin: f32) -> LeafRay {
-        use std::arch::x86_64::*;
-        // SAFETY: SSE2 is part of the x86_64 baseline.
-        unsafe {
-            LeafRay {
-                o: [_mm_set1_ps(o.x), _mm_set1_ps(o.y), _mm_set1_ps(o.z)],
-                d: [_mm_set1_ps(d.x), _mm_set1_ps(d.y), _mm_set1_ps(d.z)],
-                tmin: _mm_set1_ps(tmin),
-            }
-        }
+        let s = Sse4::splat;
+        LeafRay { o: [s(o.x), s(o.y), s(o.z)], d: [s(d.x), s(d.y), s(d.z)], tmin: s(tmin) }
     }
 }
 
 /// Lanes of the leaf (bit j = triangle `first + j`) that pass Möller–Trumbore's `u`, `v`,
 /// `u + v` and `t ∈ [tmin, tmax)` tests, computed on four lanes at once with exactly the scalar
-/// test's arithmetic (see the module docs). A superset of the scalar hits: the scalar test decides.
+/// test's arithmetic ([`super::lanes`]). A superset of the scalar hits: the scalar test decides.
 /// Inlined into the AVX2 traversal it is VEX-encoded, with no FMA (Rust never contracts).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) fn candidates_sse(block: &[f32], count: usize, r: &LeafRay, tmax: f32) -> u32 {
-    use std::arch::x86_64::*;
+    use std::arch::x86_64::_mm_loadu_ps;
     assert!(block.len() >= 8 * count + 4);
+    let p = block.as_ptr();
     // SAFETY: SSE2 is part of the x86_64 baseline; every load reads 4 floats from offset
     // k·count ≤ 8·count, inside `block` (asserted above; 9·count + PAD floats).
-    unsafe {
-        let p = block.as_ptr();
-        let ld = |k: usize| _mm_loadu_ps(p.add(k * count));
-        let (v0x, v0y, v0z) = (ld(0), ld(1), ld(2));
-        let (e1x, e1y, e1z) = (ld(3), ld(4), ld(5));
-        let (e2x, e2y, e2z) = (ld(6), ld(7), ld(8));
-        let [dx, dy, dz] = r.d;
-        let [ox, oy, oz] = r.o;
-        let mul = |a, b| _mm_mul_ps(a, b);
-        let sub = |a, b| _mm_sub_ps(a, b);
-        let add = |a, b| _mm_add_ps(a, b);
-        // glam's cross: x = a.y·b.z − a.z·b.y, y = a.z·b.x − a.x·b.z, z = a.x·b.y − a.y·b.x.
-        // pvec = d × e2
-        let px = sub(mul(dy, e2z), mul(dz, e2y));
-        let py = sub(mul(dz, e2x), mul(dx, e2z));
-        let pz = sub(mul(dx, e2y), mul(dy, e2x));
-        // det = e1 · pvec
-        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
-        let inv = _mm_div_ps(_mm_set1_ps(1.0), det);
-        let (sx, sy, sz) = (sub(ox, v0x), sub(oy, v0y), sub(oz, v0z));
-        let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
-        // q = s × e1
-        let qx = sub(mul(sy, e1z), mul(sz, e1y));
-        let qy = sub(mul(sz, e1x), mul(sx, e1z));
-        let qz = sub(mul(sx, e1y), mul(sy, e1x));
-        let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
-        let t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
-        let one = _mm_set1_ps(1.0);
-        let zero = _mm_setzero_ps();
-        // Ordered comparisons: NaN lanes fail, as the scalar test's negated comparisons do.
-        let ok = _mm_and_ps(_mm_cmpge_ps(u, zero), _mm_cmple_ps(u, one));
-        let ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(v, zero), _mm_cmple_ps(add(u, v), one)));
-        let ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(t, r.tmin), _mm_cmplt_ps(t, _mm_set1_ps(tmax))));
-        _mm_movemask_ps(ok) as u32 & ((1u32 << count) - 1)
-    }
+    let ld = |k: usize| Sse4(unsafe { _mm_loadu_ps(p.add(k * count)) });
+    let m = lanes::candidates([ld(0), ld(1), ld(2)], [ld(3), ld(4), ld(5)], [ld(6), ld(7), ld(8)], r.o, r.d, r.tmin, Sse4::splat(tmax));
+    m & ((1u32 << count) - 1)
 }
 
 #[cfg(test)]

@@ -64,7 +64,7 @@ pub(super) const MIN_LANES: usize = 16;
 /// spread ≈ 0.2 and ran 40x slower as packets.
 pub(super) const MAX_DIR_SPREAD: f32 = 0.05;
 
-type F8 = [f32; LANES];
+use super::lanes::F8;
 /// (t, BVH-order triangle, u, v) of a lane's hit.
 type LaneHit = Option<(f32, u32, f32, f32)>;
 
@@ -225,69 +225,38 @@ struct Group {
 }
 
 /// Lanes of `mask` whose ray passes Möller–Trumbore's `u`, `v`, `u + v` and `t`-range tests on
-/// this triangle, with the scalar test's arithmetic (glam's SSE `cross` and `dot` order, no fused
-/// multiply-add); a superset of the scalar hits (the scalar test decides).
+/// this triangle, with the scalar test's arithmetic ([`super::lanes`]: glam's SSE `cross` and
+/// `dot` order, no fused multiply-add); a superset of the scalar hits (the scalar test decides).
 #[inline(always)]
 fn tri_candidates(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
+    use super::lanes::{candidates, Lanes};
+    let s = F8::splat;
     let (v0, e1, e2) = (tri.v0, tri.e1, tri.e2);
-    let mut ok = [false; LANES];
-    #[allow(clippy::needless_range_loop)] // i is the lane of six parallel arrays
-    for i in 0..LANES {
-        let (dx, dy, dz) = (g.d[0][i], g.d[1][i], g.d[2][i]);
-        let (px, py, pz) = (dy * e2.z - dz * e2.y, dz * e2.x - dx * e2.z, dx * e2.y - dy * e2.x);
-        let det = (e1.x * px + e1.y * py) + e1.z * pz;
-        let inv = 1.0 / det;
-        let (sx, sy, sz) = (g.o[0][i] - v0.x, g.o[1][i] - v0.y, g.o[2][i] - v0.z);
-        let u = ((sx * px + sy * py) + sz * pz) * inv;
-        let (qx, qy, qz) = (sy * e1.z - sz * e1.y, sz * e1.x - sx * e1.z, sx * e1.y - sy * e1.x);
-        let v = ((dx * qx + dy * qy) + dz * qz) * inv;
-        let t = ((e2.x * qx + e2.y * qy) + e2.z * qz) * inv;
-        // Non-short-circuit `&` keeps the lane loop free of branches (it vectorises).
-        #[allow(clippy::manual_range_contains)]
-        let inside = (u >= 0.0) & (u <= 1.0);
-        ok[i] = inside & (v >= 0.0) & (u + v <= 1.0) & (t >= g.tmin[i]) & (t < g.tmax[i]);
-    }
-    let mut m = 0;
-    for (i, &b) in ok.iter().enumerate() {
-        m |= (b as u32) << i;
-    }
-    m & mask
+    candidates([s(v0.x), s(v0.y), s(v0.z)], [s(e1.x), s(e1.y), s(e1.z)], [s(e2.x), s(e2.y), s(e2.z)], g.o, g.d, g.tmin, g.tmax) & mask
 }
 
-/// [`tri_candidates`] in AVX2 intrinsics: the same operations on each lane in the same order
-/// (no fused multiply-add), so the same candidates.
+/// [`tri_candidates`] on AVX2 lanes: the same operations on each lane in the same order, so the
+/// same candidates.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn tri_candidates_avx2(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
-    use std::arch::x86_64::*;
-    let b = |x: f32| _mm256_set1_ps(x);
+    use super::lanes::{candidates, Avx8, Lanes};
+    use std::arch::x86_64::_mm256_loadu_ps;
+    let s = Avx8::splat;
     // SAFETY: each lane array is 8 f32s; unaligned loads.
-    let ld = |a: &F8| unsafe { _mm256_loadu_ps(a.as_ptr()) };
-    let (mul, sub, add) = (|a, b| _mm256_mul_ps(a, b), |a, b| _mm256_sub_ps(a, b), |a, b| _mm256_add_ps(a, b));
-    let (dx, dy, dz) = (ld(&g.d[0]), ld(&g.d[1]), ld(&g.d[2]));
-    let (e1x, e1y, e1z) = (b(tri.e1.x), b(tri.e1.y), b(tri.e1.z));
-    let (e2x, e2y, e2z) = (b(tri.e2.x), b(tri.e2.y), b(tri.e2.z));
-    let px = sub(mul(dy, e2z), mul(dz, e2y));
-    let py = sub(mul(dz, e2x), mul(dx, e2z));
-    let pz = sub(mul(dx, e2y), mul(dy, e2x));
-    let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
-    let inv = _mm256_div_ps(b(1.0), det);
-    let sx = sub(ld(&g.o[0]), b(tri.v0.x));
-    let sy = sub(ld(&g.o[1]), b(tri.v0.y));
-    let sz = sub(ld(&g.o[2]), b(tri.v0.z));
-    let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
-    let qx = sub(mul(sy, e1z), mul(sz, e1y));
-    let qy = sub(mul(sz, e1x), mul(sx, e1z));
-    let qz = sub(mul(sx, e1y), mul(sy, e1x));
-    let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
-    let t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
-    let (zero, one) = (_mm256_setzero_ps(), b(1.0));
-    // Ordered comparisons: NaN lanes fail, as the scalar comparisons do.
-    let ok = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(u, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(u, one));
-    let ok = _mm256_and_ps(ok, _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(v, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), one)));
-    let ok = _mm256_and_ps(ok, _mm256_and_ps(_mm256_cmp_ps::<_CMP_GE_OQ>(t, ld(&g.tmin)), _mm256_cmp_ps::<_CMP_LT_OQ>(t, ld(&g.tmax))));
-    _mm256_movemask_ps(ok) as u32 & mask
+    let ld = |a: &F8| Avx8(unsafe { _mm256_loadu_ps(a.as_ptr()) });
+    let (v0, e1, e2) = (tri.v0, tri.e1, tri.e2);
+    let m = candidates(
+        [s(v0.x), s(v0.y), s(v0.z)],
+        [s(e1.x), s(e1.y), s(e1.z)],
+        [s(e2.x), s(e2.y), s(e2.z)],
+        [ld(&g.o[0]), ld(&g.o[1]), ld(&g.o[2])],
+        [ld(&g.d[0]), ld(&g.d[1]), ld(&g.d[2])],
+        ld(&g.tmin),
+        ld(&g.tmax),
+    );
+    m & mask
 }
 
 #[inline(always)]

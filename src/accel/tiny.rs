@@ -8,7 +8,7 @@
 //!
 //! Exactness (the same answer as [`super::bvh8::traverse`], bit for bit, so every image stays
 //! byte-identical): the eight-wide test computes exactly the scalar test's operations per lane
-//! (the same arithmetic as [`super::leaf::candidates_sse`], see `super::leaf`), so its lanes are
+//! (one generic body for every lane test, [`super::lanes`]), so its lanes are
 //! a superset of the scalar hits; each candidate is then tested by [`super::intersect_tri`]
 //! against the query's own `tmax`. The closest hit is then the one of least `t`, as the tree walk
 //! returns (its box culling is conservative). Only at an exact tie (two triangles at the same
@@ -117,46 +117,15 @@ impl TinyTris {
 }
 
 /// Lanes of one block that pass Möller–Trumbore's `u`, `v`, `u + v` and `t ∈ [tmin, tmax)`
-/// tests: [`super::leaf::candidates_sse`]'s arithmetic on eight lanes (no FMA).
+/// tests: the scalar test's arithmetic on eight lanes ([`super::lanes`], no FMA).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn candidates_avx2(b: &[[f32; LANES]; 9], o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> u32 {
-    use std::arch::x86_64::*;
+    use super::lanes::{candidates, Avx8, Lanes};
+    use std::arch::x86_64::_mm256_loadu_ps;
     // SAFETY: AVX2 is enabled for this function; every load reads one 8-float array of `b`.
-    unsafe {
-        let ld = |k: usize| _mm256_loadu_ps(b[k].as_ptr());
-        let (v0x, v0y, v0z) = (ld(0), ld(1), ld(2));
-        let (e1x, e1y, e1z) = (ld(3), ld(4), ld(5));
-        let (e2x, e2y, e2z) = (ld(6), ld(7), ld(8));
-        let (dx, dy, dz) = (_mm256_set1_ps(d.x), _mm256_set1_ps(d.y), _mm256_set1_ps(d.z));
-        let (ox, oy, oz) = (_mm256_set1_ps(o.x), _mm256_set1_ps(o.y), _mm256_set1_ps(o.z));
-        let mul = |a, b| _mm256_mul_ps(a, b);
-        let sub = |a, b| _mm256_sub_ps(a, b);
-        let add = |a, b| _mm256_add_ps(a, b);
-        // pvec = d × e2 (glam's cross: x = a.y·b.z − a.z·b.y, …)
-        let px = sub(mul(dy, e2z), mul(dz, e2y));
-        let py = sub(mul(dz, e2x), mul(dx, e2z));
-        let pz = sub(mul(dx, e2y), mul(dy, e2x));
-        // det = e1 · pvec, summed (x + y) + z as glam's dot
-        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
-        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
-        let (sx, sy, sz) = (sub(ox, v0x), sub(oy, v0y), sub(oz, v0z));
-        let u = mul(add(add(mul(sx, px), mul(sy, py)), mul(sz, pz)), inv);
-        // q = s × e1
-        let qx = sub(mul(sy, e1z), mul(sz, e1y));
-        let qy = sub(mul(sz, e1x), mul(sx, e1z));
-        let qz = sub(mul(sx, e1y), mul(sy, e1x));
-        let v = mul(add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz)), inv);
-        let t = mul(add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)), inv);
-        let one = _mm256_set1_ps(1.0);
-        let zero = _mm256_setzero_ps();
-        // Ordered comparisons: NaN lanes (padding, det = 0) fail, as the scalar test's do.
-        let ge = |a, b| _mm256_cmp_ps::<_CMP_GE_OQ>(a, b);
-        let le = |a, b| _mm256_cmp_ps::<_CMP_LE_OQ>(a, b);
-        let ok = _mm256_and_ps(ge(u, zero), le(u, one));
-        let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(v, zero), le(add(u, v), one)));
-        let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(t, _mm256_set1_ps(tmin)), _mm256_cmp_ps::<_CMP_LT_OQ>(t, _mm256_set1_ps(tmax))));
-        _mm256_movemask_ps(ok) as u32
-    }
+    let ld = |k: usize| Avx8(unsafe { _mm256_loadu_ps(b[k].as_ptr()) });
+    let s = Avx8::splat;
+    candidates([ld(0), ld(1), ld(2)], [ld(3), ld(4), ld(5)], [ld(6), ld(7), ld(8)], [s(o.x), s(o.y), s(o.z)], [s(d.x), s(d.y), s(d.z)], s(tmin), s(tmax))
 }
