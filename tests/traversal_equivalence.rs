@@ -107,9 +107,11 @@ fn compare(scene: &Scene, rays: &[Ray]) -> Tally {
         new.node_count(),
         new.sah_cost()
     );
-    // Tree-quality guard: measured ratios 1.00 (grid), 1.065 (icosphere), 1.18 (soup); 1.3 leaves
-    // room for float noise in the build, not for a real regression of the collapse.
-    assert!(collapsed.sah_cost() <= 1.3 * new.sah_cost(), "collapsed SAH {} vs decoded CWBVH {}", collapsed.sah_cost(), new.sah_cost());
+    // Tree-quality guard: measured ratios with the dynamic-programming collapse 1.00 (grid),
+    // 1.063 (icosphere, two chunks), 1.034 (soup; the greedy collapse before it: 1.065, 1.18);
+    // 1.1 leaves room for float noise in the build, not for a real regression of the collapse
+    // (which minimises its own cost model, leaves cheaper than `sah_cost`'s, src/accel/build.rs).
+    assert!(collapsed.sah_cost() <= 1.1 * new.sah_cost(), "collapsed SAH {} vs decoded CWBVH {}", collapsed.sah_cost(), new.sah_cost());
     let results: Vec<Result<(bool, bool, bool, bool), String>> = rays
         .par_iter()
         .map(|r| {

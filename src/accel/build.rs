@@ -12,22 +12,27 @@
 //!   PLOC tree over the chunks' root boxes, that small BVH2 gets obvhs's reinsertion (which
 //!   moves subtrees across chunk borders) and is collapsed last, root at node 0, so the upper
 //!   levels get the same collapse as an unchunked tree.
-//! - **Collapse** (greedy top-down, in the spirit of Embree's BVH2 → wide collapse: open the
-//!   child of largest surface area), tuned for few, full nodes: a leaf is a subtree of
-//!   ≤ `max_leaf` (3) triangles, and a subtree's *canonical cut* is its maximal such subtrees.
-//!   A node's slots start as the BVH2 node's two children; (1) the largest slot whose canonical
-//!   cut has more than 8 leaves is replaced by its two children until 8 slots are used; (2)
-//!   whole small subtrees are absorbed (replaced by their canonical cut) while they fit,
-//!   largest first, each saving a node; (3) spare slots split leaves, largest first (a box test
-//!   costs nothing extra in the eight-wide node test, a triangle test does). Any slot still of
-//!   more than 3 triangles becomes an inner node (one whose cut fits 8 slots is a bottom node).
-//!   Boxes are the BVH2's exact f32 boxes (no quantisation), padded by 2⁻²⁰ of the node's extent
-//!   (`bvh8::Node8::set_slot` says why). Node children are allocated contiguously, depth
-//!   first, as obvhs's conversion does.
+//! - **Collapse**: the SAH-optimal BVH2 → eight-wide conversion by dynamic programming (Ylitie,
+//!   Karras & Laine, "Efficient Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs",
+//!   HPG 2017, §3; obvhs's CWBVH conversion does the same): per BVH2 node, bottom up, the least
+//!   cost of its subtree given at most 1..7 slots of the parent (as one leaf of ≤ `max_leaf`
+//!   (3) triangles, one inner node whose 8 slots its two children share, or spread over the
+//!   children's slots), then top down each node takes the slots its table chose. The costs are
+//!   [`COST`]'s (measured for our leaves, which pre-test 1–3 triangles at once). The tables
+//!   (`Tables`, 22 bytes per chunk triangle) are made per chunk and freed with its BVH2, less
+//!   than the PLOC scratch before them, so the peak does not move. A chunk's subtree below its
+//!   top part becomes one slot (a leaf, or an inner node of its own) whose cost enters the
+//!   final table over the grafted tree. Boxes are the BVH2's exact f32 boxes (no
+//!   quantisation), padded by 2⁻²⁰ of the node's extent (`bvh8::Node8::set_slot` says why).
+//!   Node children are allocated contiguously, depth first, as obvhs's conversion does. This
+//!   replaced a greedy top-down collapse (open the largest child, absorb small subtrees, split
+//!   leaves into spare slots): heavy scene 115 561 → 121 253 nodes, incoherent rays 1162 →
+//!   1139 instructions and 6.0 → 5.6 last-level misses per ray (README "Speed").
 //!
 //! Deterministic: PLOC and reinsertion are obvhs's (their output does not depend on rayon's
 //! scheduling, checked by `tests/render_driver.rs`'s thread-count test); the median splits
-//! order by (centre, triangle number), a total order; the collapse is sequential.
+//! order by (centre, triangle number), a total order; the collapse is sequential (ties in the
+//! tables go to the fewer slots and to the leaf).
 
 use super::bvh8::{self, Node8};
 use super::TriBox;
@@ -47,7 +52,14 @@ pub(super) const CHUNKS: usize = 16;
 /// The tree over `kept` (scene triangle numbers): `(nodes, tri_ids)`, node 0 the root and
 /// `tri_ids[i]` the scene triangle at BVH-order position `i`. `kept` must not be empty; the
 /// preset must not pre-split (`Slow` goes through obvhs's CWBVH, see `super::build_cwbvh`).
-pub(super) fn build_bvh8(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildParams) -> (Vec<Node8>, Vec<u32>) {
+pub(super) fn build_bvh8(scene: &Scene, kept: Vec<u32>, params: &BvhBuildParams) -> (Vec<Node8>, Vec<u32>) {
+    let (nodes, ids, _) = build_bvh8_costed(scene, kept, params);
+    (nodes, ids)
+}
+
+/// [`build_bvh8`], also returning the tree's cost under [`COST`] as the cost tables computed it
+/// (the tests check it against the emitted tree).
+fn build_bvh8_costed(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildParams) -> (Vec<Node8>, Vec<u32>, f32) {
     debug_assert!(!kept.is_empty() && !params.pre_split);
     let max_leaf = params.max_prims_per_leaf.clamp(1, 3);
     let n = kept.len();
@@ -57,25 +69,26 @@ pub(super) fn build_bvh8(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildPar
     if chunks == 1 {
         nodes.push(Node8::EMPTY);
         let bvh2 = chunk_bvh2(scene, &kept, params);
-        collapse_chunk(bvh2, 0, 0, &mut nodes, &mut kept, max_leaf);
-        return (nodes, kept);
+        let cost = collapse_chunk(bvh2, 0, 0, &mut nodes, &mut kept, max_leaf);
+        return (nodes, kept, cost);
     }
     median_partition(scene, &mut kept, chunk_len);
     // Node 0 is kept for the root of the tree over the chunks.
     nodes.push(Node8::EMPTY);
     // The chunks' top parts, grafted below a tree over the chunks into one small BVH2 whose
     // leaves are finished subtrees (`words`): collapsing that whole BVH2 at the end gives the
-    // upper levels the same greedy collapse as an unchunked tree, where a chunk's root made
+    // upper levels the same collapse as an unchunked tree, where a chunk's root made
     // into a node of its own cost +15 % SAH (1e6 torus, 16 chunks).
     let mut tops: Vec<Vec<Bvh2Node>> = Vec::with_capacity(chunks);
     let mut words: Vec<u32> = Vec::new();
+    let mut word_costs: Vec<f32> = Vec::new();
     let mut boxes = Vec::with_capacity(chunks);
     for c in 0..chunks {
         let range = c * chunk_len..((c + 1) * chunk_len).min(n);
         let bvh2 = chunk_bvh2(scene, &kept[range.clone()], params);
         let b = bvh2.nodes[0].aabb();
         boxes.push(TriBox { lo: b.min.into(), hi: b.max.into() });
-        tops.push(collapse_chunk_below_top(bvh2, range.start, &mut nodes, &mut kept[range], max_leaf, &mut words));
+        tops.push(collapse_chunk_below_top(bvh2, range.start, &mut nodes, &mut kept[range], max_leaf, &mut words, &mut word_costs));
     }
     let top = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
         params.ploc_search_distance,
@@ -89,9 +102,10 @@ pub(super) fn build_bvh8(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildPar
     // moves chunk subtrees across the chunk borders: heavy scene SAH 13.41 → 11.63 (one chunk:
     // 11.54).
     obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut graft, 1.0, None);
-    collapse(&graft, 0, &mut nodes, &mut Terminal::Subtrees { words: &words });
+    let tables = cost_tables(&mut graft, &LeafCost::Subtrees { costs: &word_costs });
+    collapse_from(&graft, &tables, 0, 0, &mut nodes, &mut Terminal::Subtrees { words: &words });
     nodes.shrink_to_fit();
-    (nodes, kept)
+    (nodes, kept, tables.cost1[0])
 }
 
 /// Chunk subtrees of more triangles than this stay BVH2 nodes until the final collapse over all
@@ -100,12 +114,22 @@ pub(super) fn build_bvh8(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildPar
 const TOP_TRIS: u32 = 256;
 
 /// Collapse a chunk's BVH2 below its top part (the nodes of more than [`TOP_TRIS`] triangles):
-/// each maximal smaller subtree becomes a leaf (≤ `max_leaf` triangles) or a finished subtree of
-/// nodes, its `child` word appended to `words`. Returns the top part as BVH2 nodes (root first,
-/// children adjacent) whose leaves have `prim_count` 1 and `first_index` = their word's index.
-/// Reorders `ids` into BVH order as [`collapse_chunk`] does.
-fn collapse_chunk_below_top(mut bvh2: Bvh2, first_base: usize, nodes: &mut Vec<Node8>, ids: &mut [u32], max_leaf: u32, words: &mut Vec<u32>) -> Vec<Bvh2Node> {
-    subtree_counts(&mut bvh2, max_leaf);
+/// each maximal smaller subtree becomes one slot, a leaf (≤ `max_leaf` triangles) or a finished
+/// subtree of nodes, as its cost table decides; its `child` word is appended to `words` and its
+/// cost to `word_costs`. Returns the top part as BVH2 nodes (root first, children adjacent) whose
+/// leaves have `prim_count` 1 and `first_index` = their word's index. Reorders `ids` into BVH
+/// order as [`collapse_chunk`] does. The cost tables live as long as the chunk's BVH2.
+#[allow(clippy::too_many_arguments)] // the chunk's inputs and the three growing outputs
+fn collapse_chunk_below_top(
+    mut bvh2: Bvh2,
+    first_base: usize,
+    nodes: &mut Vec<Node8>,
+    ids: &mut [u32],
+    max_leaf: u32,
+    words: &mut Vec<u32>,
+    word_costs: &mut Vec<f32>,
+) -> Vec<Bvh2Node> {
+    let tables = cost_tables(&mut bvh2, &LeafCost::Triangles { max_leaf });
     let mut order = Vec::with_capacity(ids.len());
     let mut top: Vec<Bvh2Node> = vec![bvh2.nodes[0]];
     // (index in `top`, BVH2 node)
@@ -121,20 +145,22 @@ fn collapse_chunk_below_top(mut bvh2: Bvh2, first_base: usize, nodes: &mut Vec<N
             work.push((first, nd.first_index));
             continue;
         }
-        let word = if nd.prim_count > 0 || nd.meta1 <= max_leaf {
+        let word = if tables.dec[b as usize][0] & D_LEAF != 0 {
             let start = first_base as u32 + order.len() as u32;
             gather(&bvh2, b, &mut order);
             bvh8::leaf_word(start, first_base as u32 + order.len() as u32 - start)
         } else {
             let root = nodes.len() as u32;
             nodes.push(Node8::EMPTY);
-            collapse_from(&bvh2, b, root, nodes, &mut Terminal::Triangles { order: &mut order, first_base: first_base as u32, max_leaf });
+            collapse_from(&bvh2, &tables, b, root, nodes, &mut Terminal::Triangles { order: &mut order, first_base: first_base as u32 });
             root
         };
         top[t].prim_count = 1;
         top[t].first_index = words.len() as u32;
         words.push(word);
+        word_costs.push(tables.cost1[b as usize]);
     }
+    drop(tables);
     drop(bvh2);
     debug_assert_eq!(order.len(), ids.len());
     let local: Vec<u32> = order.iter().map(|&p| ids[p as usize]).collect();
@@ -207,137 +233,178 @@ pub(super) fn tri_box(scene: &Scene, i: u32) -> TriBox {
 /// Collapse a chunk's BVH2 into nodes (its root into `nodes[root]`, already allocated) and
 /// reorder `ids` (the chunk's scene triangle numbers, indexed by the BVH2's primitive ids) into
 /// BVH order; leaves index BVH order from `first_base` (the chunk's offset in the whole list).
-fn collapse_chunk(mut bvh2: Bvh2, root: u32, first_base: usize, nodes: &mut Vec<Node8>, ids: &mut [u32], max_leaf: u32) {
-    subtree_counts(&mut bvh2, max_leaf);
+/// Returns the cost of the collapsed tree (the root's table entry).
+fn collapse_chunk(mut bvh2: Bvh2, root: u32, first_base: usize, nodes: &mut Vec<Node8>, ids: &mut [u32], max_leaf: u32) -> f32 {
+    let tables = cost_tables(&mut bvh2, &LeafCost::Triangles { max_leaf });
+    let cost = tables.cost1[0];
     let mut order = Vec::with_capacity(ids.len());
-    collapse(&bvh2, root, nodes, &mut Terminal::Triangles { order: &mut order, first_base: first_base as u32, max_leaf });
+    collapse_from(&bvh2, &tables, 0, root, nodes, &mut Terminal::Triangles { order: &mut order, first_base: first_base as u32 });
+    drop(tables);
     drop(bvh2);
     debug_assert_eq!(order.len(), ids.len());
     let local: Vec<u32> = order.iter().map(|&p| ids[p as usize]).collect();
     ids.copy_from_slice(&local);
+    cost
 }
 
-/// Per BVH2 node, into its unused `meta1` / `meta2` fields: the triangles under it, and how
-/// many leaves its canonical cut has (the maximal subtrees of ≤ `max_leaf` triangles; 1 for a
-/// node that is itself such a subtree). Post-order, no recursion: reinsertion can make trees deep.
-fn subtree_counts(bvh2: &mut Bvh2, max_leaf: u32) {
+/// The surface-area cost model the collapse minimises, per unit of (half) surface area of the
+/// box tested (the probability that a ray through the parent enters it): an eight-wide node
+/// test costs `node`, a leaf of `n` triangles `leaf + n · tri`.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct CostModel {
+    pub node: f32,
+    pub leaf: f32,
+    pub tri: f32,
+}
+
+/// The collapse's cost model: node 1, leaf 1 + 0.1 per triangle. A leaf's triangles are
+/// pre-tested together in one four-lane test (`super::leaf`) and only candidates get the scalar
+/// test, so a leaf costs about as much as a node test whatever its 1–3 triangles. Chosen by
+/// instructions per ray (callgrind, heavy scene, 20 000 rays per set, incoherent / shadow): this
+/// model 1139 / 856; node 1, triangle 1 (the `sah_cost` figure's model, SAH 11.09) 1176 / 884;
+/// node 1, triangle 0.3 (obvhs's conversion) 1153 / 866; node 1, leaf 0.3, triangle 0.1 1141 /
+/// 857; leaf 2 / triangle 0.1, leaf 1 / triangle 0 and leaf 0.6 / triangle 0.05 1139–1140.
+pub(super) const COST: CostModel = CostModel { node: 1.0, leaf: 1.0, tri: 0.1 };
+
+/// Decision bytes of [`Tables::dec`]: the subtree is one leaf slot; one inner-node slot (low 3
+/// bits: the slots its left child gets of the node's 8, minus one); or it is spread over its
+/// children's slots (low 3 bits: the left child's share, minus one).
+const D_LEAF: u8 = 0x80;
+const D_NODE: u8 = 0x40;
+const D_SPREAD: u8 = 0x20;
+
+/// The dynamic program of Ylitie, Karras & Laine (HPG 2017, §3) for the SAH-optimal BVH2 →
+/// eight-wide conversion: per BVH2 node, how to represent its subtree with at most `i` slots of
+/// the parent (`dec[node][i − 1]`, i = 1..7, see [`D_LEAF`]) and its least cost as one slot
+/// (`cost1`). The costs with 2..7 slots live only until the parent's row is made
+/// (`cost_tables`), so this is 11 bytes per BVH2 node, 22 per triangle of the chunk (the full
+/// rows would be 70), freed with the chunk's BVH2.
+struct Tables {
+    cost1: Vec<f32>,
+    dec: Vec<[u8; 7]>,
+}
+
+/// What a BVH2 leaf, or a small subtree, costs as one leaf slot.
+enum LeafCost<'a> {
+    /// Triangles: a subtree of ≤ `max_leaf` triangles may become a leaf.
+    Triangles { max_leaf: u32 },
+    /// The grafted tree over the chunks: its leaves are finished subtrees, primitive `p` of cost
+    /// `costs[p]`; no inner node may become a leaf.
+    Subtrees { costs: &'a [f32] },
+}
+
+/// The cost tables of `bvh2`, bottom up (post-order, no recursion: reinsertion can make trees
+/// deep). With [`LeafCost::Triangles`] also writes each node's triangle count into its unused
+/// `meta1` field (the chunk's top part is cut by it).
+fn cost_tables(bvh2: &mut Bvh2, leaf: &LeafCost) -> Tables {
+    let m = COST;
+    let len = bvh2.nodes.len();
+    let mut t = Tables { cost1: vec![0.0; len], dec: vec![[0; 7]; len] };
     let nodes = &mut bvh2.nodes;
     let mut stack = vec![(0u32, false)];
+    // The full cost rows of the finished subtrees whose parent is not done yet (post-order: the
+    // right child finishes first, so a parent finds its left child's row on top).
+    let mut rows: Vec<[f32; 7]> = Vec::new();
     while let Some((i, done)) = stack.pop() {
         let nd = nodes[i as usize];
+        let area = nd.aabb().half_area();
         if nd.prim_count > 0 {
             nodes[i as usize].meta1 = nd.prim_count;
-            nodes[i as usize].meta2 = 1;
+            let c = match leaf {
+                LeafCost::Triangles { .. } => area * (m.leaf + m.tri * nd.prim_count as f32),
+                LeafCost::Subtrees { costs } => costs[bvh2.primitive_indices[nd.first_index as usize] as usize],
+            };
+            t.cost1[i as usize] = c;
+            t.dec[i as usize] = [D_LEAF; 7];
+            rows.push([c; 7]);
         } else if done {
-            let (l, r) = (nodes[nd.first_index as usize], nodes[nd.first_index as usize + 1]);
-            let count = l.meta1.saturating_add(r.meta1);
+            let (l, r) = (nd.first_index as usize, nd.first_index as usize + 1);
+            let count = nodes[l].meta1.saturating_add(nodes[r].meta1);
             nodes[i as usize].meta1 = count;
-            nodes[i as usize].meta2 = if count <= max_leaf { 1 } else { l.meta2.saturating_add(r.meta2) };
+            let (Some(cl), Some(cr)) = (rows.pop(), rows.pop()) else { unreachable!("both children finished first") };
+            // One slot: an inner node whose eight slots the children share, or a leaf.
+            let mut spread = f32::INFINITY;
+            let mut split = 0u8;
+            for j in 0..7 {
+                let c = cl[j] + cr[6 - j];
+                if c < spread {
+                    spread = c;
+                    split = j as u8;
+                }
+            }
+            let inner = area * m.node + spread;
+            let as_leaf = match leaf {
+                LeafCost::Triangles { max_leaf } if count <= *max_leaf => area * (m.leaf + m.tri * count as f32),
+                _ => f32::INFINITY,
+            };
+            let (mut c, mut d) = if as_leaf <= inner { (as_leaf, D_LEAF) } else { (inner, D_NODE | split) };
+            t.cost1[i as usize] = c;
+            t.dec[i as usize][0] = d;
+            let mut row = [c; 7];
+            // Up to `s` slots: as with fewer, or spread over the children (each gets ≥ 1).
+            for s in 2..=7usize {
+                for j in 1..s {
+                    let v = cl[j - 1] + cr[s - j - 1];
+                    if v < c {
+                        c = v;
+                        d = D_SPREAD | (j - 1) as u8;
+                    }
+                }
+                row[s - 1] = c;
+                t.dec[i as usize][s - 1] = d;
+            }
+            rows.push(row);
         } else {
             stack.push((i, true));
             stack.push((nd.first_index, false));
             stack.push((nd.first_index + 1, false));
         }
     }
+    t
 }
 
-/// What a BVH2 subtree that is not opened further becomes.
+/// The slots of BVH2 node `n` given at most `s` slots (its decision `dec[n][s − 1]`), appended
+/// to `out` left to right. Recursion depth ≤ 7 (every level spends a slot).
+fn slots_of(bvh2: &Bvh2, t: &Tables, n: u32, s: usize, out: &mut [u32; 8], len: &mut usize) {
+    let d = t.dec[n as usize][s - 1];
+    if d & D_SPREAD != 0 {
+        let j = (d & 7) as usize + 1;
+        let l = bvh2.nodes[n as usize].first_index;
+        slots_of(bvh2, t, l, j, out, len);
+        slots_of(bvh2, t, l + 1, s - j, out, len);
+    } else {
+        out[*len] = n;
+        *len += 1;
+    }
+}
+
+/// What a slot decided as a leaf becomes.
 enum Terminal<'a> {
-    /// A subtree of ≤ `max_leaf` triangles (count in `meta1`) becomes a leaf; its primitive ids
-    /// are appended to `order` and the leaf indexes BVH order from `first_base`.
-    Triangles { order: &'a mut Vec<u32>, first_base: u32, max_leaf: u32 },
+    /// A subtree of ≤ `max_leaf` triangles becomes a leaf; its primitive ids are appended to
+    /// `order` and the leaf indexes BVH order from `first_base`.
+    Triangles { order: &'a mut Vec<u32>, first_base: u32 },
     /// A BVH2 leaf is a finished subtree or leaf: primitive `p` has the `child` word `words[p]`.
     Subtrees { words: &'a [u32] },
 }
 
-impl Terminal<'_> {
-    /// Whether the slot must not stay an inner node (it becomes a leaf or a chunk).
-    fn is_terminal(&self, b: &Bvh2Node) -> bool {
-        match self {
-            Terminal::Triangles { max_leaf, .. } => b.prim_count > 0 || b.meta1 <= *max_leaf,
-            Terminal::Subtrees { .. } => b.prim_count > 0,
-        }
-    }
-}
-
-/// Greedy top-down collapse of `bvh2` (root into the allocated `nodes[root]`); see the module docs.
-fn collapse(bvh2: &Bvh2, root: u32, nodes: &mut Vec<Node8>, term: &mut Terminal) {
-    collapse_from(bvh2, 0, root, nodes, term);
-}
-
-/// [`collapse`] of the subtree under BVH2 node `start`.
-fn collapse_from(bvh2: &Bvh2, start: u32, root: u32, nodes: &mut Vec<Node8>, term: &mut Terminal) {
+/// Collapse of the subtree under BVH2 node `start` (root into the allocated `nodes[root]`) as
+/// the cost tables decide; see the module docs.
+fn collapse_from(bvh2: &Bvh2, t: &Tables, start: u32, root: u32, nodes: &mut Vec<Node8>, term: &mut Terminal) {
     let bn = &bvh2.nodes;
-    let area = |i: u32| bn[i as usize].aabb().half_area();
     let mut work = vec![(root, start)];
     while let Some((at, b)) = work.pop() {
         let mut slots = [0u32; 8];
-        let mut len;
-        if term.is_terminal(&bn[b as usize]) {
+        let mut len = 0;
+        let d = t.dec[b as usize][0];
+        if d & D_LEAF != 0 {
+            // Only a root can be a leaf here (a tree of ≤ 3 triangles): one slot.
             slots[0] = b;
             len = 1;
         } else {
-            slots[0] = bn[b as usize].first_index;
-            slots[1] = slots[0] + 1;
-            len = 2;
-            // The largest slot (by area) among those that pass `ok`.
-            let largest = |slots: &[u32], ok: &dyn Fn(&Bvh2Node) -> bool| {
-                let mut best: Option<(usize, f32)> = None;
-                for (s, &i) in slots.iter().enumerate() {
-                    if ok(&bn[i as usize]) && best.is_none_or(|(_, a)| area(i) > a) {
-                        best = Some((s, area(i)));
-                    }
-                }
-                best.map(|(s, _)| s)
-            };
-            // 1. Open the largest slot whose subtree cannot fit one node (its canonical cut has
-            //    more than 8 leaves; in the top tree: any inner node).
-            let tri_leaf = match term {
-                Terminal::Triangles { max_leaf, .. } => Some(*max_leaf),
-                Terminal::Subtrees { .. } => None,
-            };
-            let big = |nd: &Bvh2Node| {
-                nd.prim_count == 0
-                    && match tri_leaf {
-                        Some(_) => nd.meta2 > 8,
-                        None => true,
-                    }
-            };
-            while len < 8 {
-                let Some(s) = largest(&slots[..len], &big) else { break };
-                let first = bn[slots[s] as usize].first_index;
-                slots[s] = first;
-                slots[len] = first + 1;
-                len += 1;
-            }
-            if let Terminal::Triangles { max_leaf, .. } = term {
-                let max_leaf = *max_leaf;
-                // 2. Absorb whole small subtrees (their canonical cut's leaves) while they fit,
-                //    largest first: each saves a node of its own. Opening one only in part would
-                //    make two half-empty nodes out of one.
-                loop {
-                    let free = (8 - len) as u32;
-                    let fits = |nd: &Bvh2Node| nd.meta1 > max_leaf && nd.meta2 - 1 <= free;
-                    let Some(s) = largest(&slots[..len], &fits) else { break };
-                    let mut cut = Vec::with_capacity(8);
-                    canonical_cut(bvh2, slots[s], max_leaf, &mut cut);
-                    slots[s] = cut[0];
-                    for &c in &cut[1..] {
-                        slots[len] = c;
-                        len += 1;
-                    }
-                }
-                // 3. Spare slots split leaves (largest first): a box test costs nothing extra
-                //    in the eight-wide node test, a triangle test does.
-                while len < 8 {
-                    let small = |nd: &Bvh2Node| nd.prim_count == 0 && nd.meta1 <= max_leaf;
-                    let Some(s) = largest(&slots[..len], &small) else { break };
-                    let first = bn[slots[s] as usize].first_index;
-                    slots[s] = first;
-                    slots[len] = first + 1;
-                    len += 1;
-                }
-            }
+            let j = (d & 7) as usize + 1;
+            let l = bn[b as usize].first_index;
+            slots_of(bvh2, t, l, j, &mut slots, &mut len);
+            slots_of(bvh2, t, l + 1, 8 - j, &mut slots, &mut len);
         }
         let mut node = Node8::EMPTY;
         let bb = bn[b as usize].aabb();
@@ -345,9 +412,9 @@ fn collapse_from(bvh2: &Bvh2, start: u32, root: u32, nodes: &mut Vec<Node8>, ter
         let mut inner = Vec::new();
         for (s, &i) in slots[..len].iter().enumerate() {
             let nd = &bn[i as usize];
-            let child = if term.is_terminal(nd) {
+            let child = if t.dec[i as usize][0] & D_LEAF != 0 {
                 match term {
-                    Terminal::Triangles { order, first_base, .. } => {
+                    Terminal::Triangles { order, first_base } => {
                         let start = *first_base + order.len() as u32;
                         gather(bvh2, i, order);
                         bvh8::leaf_word(start, *first_base + order.len() as u32 - start)
@@ -368,21 +435,6 @@ fn collapse_from(bvh2: &Bvh2, start: u32, root: u32, nodes: &mut Vec<Node8>, ter
         nodes[at as usize] = node;
         // Depth first, first child first.
         work.extend(inner.into_iter().rev());
-    }
-}
-
-/// The canonical cut of BVH2 node `i` (its maximal subtrees of ≤ `max_leaf` triangles, left to
-/// right) into `out`.
-fn canonical_cut(bvh2: &Bvh2, i: u32, max_leaf: u32, out: &mut Vec<u32>) {
-    let mut stack = vec![i];
-    while let Some(j) = stack.pop() {
-        let nd = &bvh2.nodes[j as usize];
-        if nd.prim_count > 0 || nd.meta1 <= max_leaf {
-            out.push(j);
-        } else {
-            stack.push(nd.first_index + 1);
-            stack.push(nd.first_index);
-        }
     }
 }
 
@@ -458,3 +510,113 @@ fn median_partition(scene: &Scene, kept: &mut Vec<u32>, chunk_len: usize) {
     *kept = items.iter().map(|x| x.1).collect();
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Material, Triangle};
+    use glam::Vec3;
+
+    /// `n` small random triangles in the unit cube (a xorshift generator: deterministic).
+    fn soup(n: usize, seed: u64) -> Scene {
+        let mut s = seed;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut positions = Vec::with_capacity(3 * n);
+        for _ in 0..n {
+            let c = Vec3::new(next(), next(), next());
+            for _ in 0..3 {
+                positions.push(c + 0.05 * Vec3::new(next(), next(), next()));
+            }
+        }
+        Scene {
+            positions,
+            triangles: (0..n as u32).map(|i| Triangle { v: [3 * i, 3 * i + 1, 3 * i + 2], material: 0 }).collect(),
+            materials: vec![Material::default()],
+            ..Default::default()
+        }
+    }
+
+    /// The emitted tree costs what the tables say (the extraction follows the decisions), one
+    /// chunk and several, and every triangle is in exactly one leaf.
+    #[test]
+    fn emitted_tree_costs_what_the_tables_say() {
+        for (n, seed) in [(40usize, 1u64), (3000, 2), (150_000, 3)] {
+            let scene = soup(n, seed);
+            let (nodes, ids, cost) = build_bvh8_costed(&scene, (0..n as u32).collect(), &BvhBuildParams::medium_build());
+            let m = COST;
+            let (emitted, _) = bvh8::model_cost(&nodes, m.node as f64, m.leaf as f64, m.tri as f64);
+            // The stored boxes are padded by 2⁻²⁰ of their node's extent; f32 sums in the tables.
+            let rel = (emitted - cost as f64).abs() / emitted;
+            assert!(rel < 1e-4, "{n} triangles: emitted tree {emitted}, tables {cost}");
+            let mut seen = vec![false; n];
+            for (first, count) in bvh8::leaves(&nodes) {
+                for &t in &ids[first..first + count] {
+                    assert!(!std::mem::replace(&mut seen[t as usize], true), "triangle {t} twice");
+                }
+            }
+            assert!(seen.iter().all(|&s| s), "{n} triangles: some in no leaf");
+        }
+    }
+
+    /// The tables' cost is the optimum over every eight-wide tree the BVH2 can be collapsed to,
+    /// found by enumerating every cut of ≤ 8 subtrees below every node (tiny trees only).
+    #[test]
+    fn tables_are_optimal_against_enumeration() {
+        for seed in 1..6u64 {
+            let n = 9 + seed as usize;
+            let scene = soup(n, seed);
+            let ids: Vec<u32> = (0..n as u32).collect();
+            let mut bvh2 = chunk_bvh2(&scene, &ids, &BvhBuildParams::medium_build());
+            let t = cost_tables(&mut bvh2, &LeafCost::Triangles { max_leaf: 3 });
+            let m = COST;
+            let bn = &bvh2.nodes;
+            // All cuts of ≤ 8 subtrees of node i (lists of BVH2 nodes).
+            fn cuts(bn: &[Bvh2Node], i: u32) -> Vec<Vec<u32>> {
+                let mut out = vec![vec![i]];
+                let nd = bn[i as usize];
+                if nd.prim_count == 0 {
+                    for a in cuts(bn, nd.first_index) {
+                        for b in cuts(bn, nd.first_index + 1) {
+                            if a.len() + b.len() <= 8 {
+                                out.push([a.clone(), b].concat());
+                            }
+                        }
+                    }
+                }
+                out
+            }
+            fn best(bn: &[Bvh2Node], i: u32, m: CostModel, memo: &mut Vec<Option<f64>>) -> f64 {
+                if let Some(c) = memo[i as usize] {
+                    return c;
+                }
+                let nd = bn[i as usize];
+                let area = nd.aabb().half_area() as f64;
+                let leaf = if nd.meta1 <= 3 { area * (m.leaf as f64 + m.tri as f64 * nd.meta1 as f64) } else { f64::INFINITY };
+                if nd.prim_count > 0 {
+                    memo[i as usize] = Some(leaf);
+                    return leaf;
+                }
+                let mut inner = f64::INFINITY;
+                for a in cuts(bn, nd.first_index) {
+                    for b in cuts(bn, nd.first_index + 1) {
+                        if a.len() + b.len() <= 8 {
+                            let c: f64 = a.iter().chain(&b).map(|&k| best(bn, k, m, memo)).sum();
+                            inner = inner.min(c);
+                        }
+                    }
+                }
+                let c = leaf.min(area * m.node as f64 + inner);
+                memo[i as usize] = Some(c);
+                c
+            }
+            let want = best(bn, 0, m, &mut vec![None; bn.len()]);
+            let got = t.cost1[0] as f64;
+            assert!((got - want).abs() <= 1e-5 * want, "seed {seed}: tables {got}, enumeration {want}");
+        }
+    }
+}

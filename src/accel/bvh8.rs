@@ -87,6 +87,18 @@ pub(super) fn leaf_word(first: u32, count: u32) -> u32 {
 /// test). A node's area is that of the union of its children's boxes; boxes are the stored
 /// (traversal) boxes, so looser decoded boxes cost more, as they do in traversal.
 pub(super) fn sah_cost(nodes: &[Node8]) -> f64 {
+    let (cost, root_area) = model_cost(nodes, 1.0, 0.0, 1.0);
+    if root_area <= 0.0 {
+        0.0
+    } else {
+        cost / root_area
+    }
+}
+
+/// Σ over nodes of A(node)·`node` + Σ over leaves of A(leaf)·(`leaf` + n·`tri`), with A the
+/// half surface area of the stored boxes, and the root's half area: the cost model the collapse
+/// minimises (`super::build`), not divided by the root's area.
+pub(super) fn model_cost(nodes: &[Node8], node: f64, leaf: f64, tri: f64) -> (f64, f64) {
     let area = |lo: [f32; 3], hi: [f32; 3]| {
         let d = [0, 1, 2].map(|k| (hi[k] as f64 - lo[k] as f64).max(0.0));
         d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
@@ -105,25 +117,22 @@ pub(super) fn sah_cost(nodes: &[Node8]) -> f64 {
         }
         (lo, hi)
     };
-    let Some(root) = nodes.first() else { return 0.0 };
+    let Some(root) = nodes.first() else { return (0.0, 0.0) };
     let (rlo, rhi) = node_box(root);
     let root_area = area(rlo, rhi);
-    if root_area <= 0.0 {
-        return 0.0;
-    }
     let mut cost = 0.0;
     for n in nodes {
         let (lo, hi) = node_box(n);
-        cost += area(lo, hi);
+        cost += node * area(lo, hi);
         for slot in 0..8 {
             let c = n.child[slot];
             if c != u32::MAX && c & LEAF != 0 {
                 let count = ((c & !LEAF) >> COUNT_SHIFT) as f64;
-                cost += count * area([0, 1, 2].map(|k| n.planes[k][slot]), [0, 1, 2].map(|k| n.planes[3 + k][slot]));
+                cost += (leaf + count * tri) * area([0, 1, 2].map(|k| n.planes[k][slot]), [0, 1, 2].map(|k| n.planes[3 + k][slot]));
             }
         }
     }
-    cost / root_area
+    (cost, root_area)
 }
 
 /// Decode every CWBVH node (same indices, node 0 is the root). Child boxes are dequantised as
