@@ -301,10 +301,11 @@ fn cost_tables(bvh2: &mut Bvh2, leaf: &LeafCost) -> Tables {
     let len = bvh2.nodes.len();
     let mut t = Tables { cost1: vec![0.0; len], dec: vec![[0; 7]; len] };
     let nodes = &mut bvh2.nodes;
-    let mut stack = vec![(0u32, false)];
+    let mut stack = Vec::with_capacity(256);
+    stack.push((0u32, false));
     // The full cost rows of the finished subtrees whose parent is not done yet (post-order: the
     // right child finishes first, so a parent finds its left child's row on top).
-    let mut rows: Vec<[f32; 7]> = Vec::new();
+    let mut rows: Vec<[f32; 7]> = Vec::with_capacity(256);
     while let Some((i, done)) = stack.pop() {
         let nd = nodes[i as usize];
         let area = nd.aabb().half_area();
@@ -342,7 +343,7 @@ fn cost_tables(bvh2: &mut Bvh2, leaf: &LeafCost) -> Tables {
             t.dec[i as usize][0] = d;
             let mut row = [c; 7];
             // Up to `s` slots: as with fewer, or spread over the children (each gets ≥ 1).
-            for s in 2..=7usize {
+            for s in 2..8usize {
                 for j in 1..s {
                     let v = cl[j - 1] + cr[s - j - 1];
                     if v < c {
