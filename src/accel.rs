@@ -44,6 +44,7 @@ use obvhs::BvhBuildParams;
 
 mod build;
 mod bvh8;
+mod lanes;
 mod leaf;
 mod packet;
 mod tiny;
