@@ -285,6 +285,16 @@ impl<'a> Integrator<'a> {
     }
 }
 
+/// The render loop's per-sample call (crate::render::SampleLi): the camera ray in the BVH's
+/// f32 precision (`pipeline::accel_ray`), then [`Integrator::li`], both inlined into the loop
+/// and so into its AVX2 copy.
+impl crate::render::SampleLi for Integrator<'_> {
+    #[inline(always)]
+    fn sample_li(&self, ray: &crate::camera::CameraRay, sampler: &mut PixelSampler) -> PathSample {
+        self.li(&crate::pipeline::accel_ray(ray), sampler)
+    }
+}
+
 /// [`Integrator::first_visible_distance`] for any scene and BVH (the sweep's ground truth
 /// uses it without an integrator): the alpha walk, without the shortcut for scenes that have no
 /// alpha materials (there it returns the closest hit's distance too, after one material lookup).

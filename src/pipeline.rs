@@ -13,7 +13,7 @@ use crate::integrator::Integrator;
 use crate::output::{write_exr_layers, write_json, write_png_preview, ExrLayers, Layer};
 use crate::raster::Image;
 use crate::scene::photometry::{auto_exposure, scaled_image, Exposure};
-use crate::render::{render_probed, RenderResult};
+use crate::render::{render_with, RenderResult};
 use crate::settings::{OverrideNames, RenderConfig, RenderOverrides};
 use crate::scene::Scene;
 use serde_json::{json, Value};
@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 /// The camera ray in the BVH's f32 precision. Its origin is a pupil point, never on a surface,
 /// so no self-intersection offset is needed.
+#[inline(always)]
 pub(crate) fn accel_ray(r: &CameraRay) -> Ray {
     Ray::new(r.origin.as_vec3(), r.direction.as_vec3())
 }
@@ -33,7 +34,9 @@ pub fn render_scene(scene: &Scene, accel: &Accel, camera: &PupilCamera, config: 
     // The camera's depth probe (through-focus diffraction): the first surface the chief ray
     // sees, through alpha-masked texels as camera rays go (the closest triangle without alpha).
     let probe = |o: glam::DVec3, d: glam::DVec3| integrator.first_visible_distance(&Ray::new(o.as_vec3(), d.as_vec3())).map(|t| t as f64);
-    render_probed(camera, &config.driver, progress, |ray, sampler| integrator.li(&accel_ray(ray), sampler), probe)
+    // The integrator itself, not a closure around it: its `li` is then inlined into the render
+    // loop (crate::render::SampleLi), `integrator.li(&accel_ray(ray), ..)` as before.
+    render_with(camera, &config.driver, progress, &integrator, probe)
 }
 
 /// What `tiltlens render` is asked to do ([`render_file`]).

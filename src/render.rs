@@ -123,6 +123,33 @@ where
     F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
+    render_with(camera, opts, progress, &li, probe)
+}
+
+/// What the render loop calls per camera sample: the radiance along the camera ray (drawing
+/// its dimensions from the sampler) with the first hit's auxiliary data. Every
+/// `Fn(&CameraRay, &mut PixelSampler) -> PathSample` is one ([`render`], [`render_probed`]);
+/// the scene's integrator is one too (`crate::integrator`), with its method always inlined, so
+/// the whole path loop lands in the loop's AVX2 copy. A closure's body is a function of its
+/// own that LLVM declines to inline there (the card scene's `li` closure was an out-of-line,
+/// portable call per sample, ≈ 1120 instructions: callgrind, README "Speed").
+pub trait SampleLi: Sync {
+    fn sample_li(&self, ray: &CameraRay, sampler: &mut PixelSampler) -> PathSample;
+}
+
+impl<F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync> SampleLi for F {
+    #[inline(always)]
+    fn sample_li(&self, ray: &CameraRay, sampler: &mut PixelSampler) -> PathSample {
+        self(ray, sampler)
+    }
+}
+
+/// [`render_probed`] with any [`SampleLi`] (the scene renders pass their integrator).
+pub fn render_with<L, P>(camera: &PupilCamera, opts: &DriverConfig, progress: bool, li: &L, probe: P) -> Result<RenderResult>
+where
+    L: SampleLi + ?Sized,
+    P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
+{
     opts.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads.unwrap_or(0))
@@ -148,7 +175,7 @@ where
         bar.set_message(format!("pass {} ({s1} spp)", k + 1));
         pool.install(|| {
             film.pixels.par_chunks_mut(w as usize).enumerate().for_each(|(row, pixels)| {
-                let rows = RowJob { camera, opts, li: &li, probe: &probe, row, s0, s1 };
+                let rows = RowJob { camera, opts, li, probe: &probe, row, s0, s1 };
                 let vig = match avx2 {
                     // SAFETY: `avx2` is true only when the CPU reports every feature it enables.
                     #[cfg(target_arch = "x86_64")]
@@ -199,7 +226,7 @@ where
 }
 
 /// One row's work of a pass: what [`render_row`] needs besides the row's pixels.
-struct RowJob<'a, F, P> {
+struct RowJob<'a, F: ?Sized, P> {
     camera: &'a PupilCamera,
     opts: &'a DriverConfig,
     li: &'a F,
@@ -243,7 +270,7 @@ fn avx2_available() -> bool {
 #[target_feature(enable = "avx2,fma,bmi1,bmi2")]
 unsafe fn render_row_avx2<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
-    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
     render_row(job, pixels)
@@ -253,7 +280,7 @@ where
 #[inline(always)]
 fn render_row<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
-    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
     let RowJob { camera, opts, li, probe, row, s0, s1 } = *job;
@@ -271,8 +298,8 @@ where
         };
         for s in s0..s1 {
             sampler.start_sample(s as u64);
-            let (jx, jy) = sampler.next_2d();
-            let (pu, pv) = sampler.next_2d();
+            // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
+            let [jx, jy, pu, pv] = sampler.next_4d();
             // Diffraction takes two more camera dimensions (crate::psf).
             let ray = if camera.samples_psf() {
                 let (psf, (pu, pv)) = match depth {
@@ -289,7 +316,7 @@ where
             };
             match ray {
                 Some(ray) => {
-                    let mut sample = li(&ray, &mut sampler);
+                    let mut sample = li.sample_li(&ray, &mut sampler);
                     if let Some(c) = ray.channel {
                         sample.rgb = crate::psf::select_channel(sample.rgb, c);
                     }

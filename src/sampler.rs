@@ -409,6 +409,41 @@ impl PixelSampler {
         let a = self.next_1d();
         (a, self.next_1d())
     }
+
+    /// The next four dimensions, bit for bit what four [`next_1d`](Self::next_1d) calls return,
+    /// computed lane-wise: the camera's pixel jitter and pupil point (dimensions 0–3) of every
+    /// sample. Inlined into the render loop's AVX2 copy the four table lookups, Laine–Karras
+    /// permutations and bit reversals run side by side (integer operations, so any order or
+    /// width gives the same bits) instead of four out-of-line calls of ≈ 63 instructions
+    /// each (callgrind, README "Speed"). Falls back to `next_1d` where a lane would leave the
+    /// Sobol' table path (index ≥ 2^32, dimensions beyond the cached ones, independent sampling).
+    #[inline(always)]
+    pub fn next_4d(&mut self) -> [f64; 4] {
+        let d0 = self.dim as usize;
+        if self.kind != SamplerKind::Sobol || !self.sobol_ok || d0 + 4 > CACHED_DIMS {
+            return [self.next_1d(), self.next_1d(), self.next_1d(), self.next_1d()];
+        }
+        self.dim += 4;
+        let mask = 0xf_u32 << d0;
+        if self.cached & mask != mask {
+            for d in d0..d0 + 4 {
+                self.dim_hash[d] = dimension_hash(self.pixel_hash, d as u32);
+            }
+            self.cached |= mask;
+        }
+        let h: [u64; 4] = [self.dim_hash[d0], self.dim_hash[d0 + 1], self.dim_hash[d0 + 2], self.dim_hash[d0 + 3]];
+        let tables: &[[[u32; 256]; 4]; 4] = match self.tables.t[d0..d0 + 4].try_into() {
+            Ok(t) => t,
+            Err(_) => unreachable!("d0 + 4 <= CACHED_DIMS <= SOBOL_DIMENSIONS"),
+        };
+        let r = self.rev_sobol_index;
+        let (b0, b1, b2, b3) = ((r & 0xff) as usize, ((r >> 8) & 0xff) as usize, ((r >> 16) & 0xff) as usize, (r >> 24) as usize);
+        let x: [u32; 4] = std::array::from_fn(|k| {
+            let t = &tables[k];
+            laine_karras(t[0][b0] ^ t[1][b1] ^ t[2][b2] ^ t[3][b3], h[k] as u32).reverse_bits()
+        });
+        std::array::from_fn(|k| ((((x[k] as u64) << 21) | (h[k] >> 43)) as i64) as f64 * TWO_POW_M53)
+    }
 }
 
 #[cfg(test)]
@@ -428,6 +463,34 @@ mod tests {
                     let x = owen_scramble(sobol_u32(si, dim as usize), h as u32);
                     let want = (x as f64 + (h >> 43) as f64 * TWO_POW_M21) * TWO_POW_M32;
                     assert_eq!(s.next_1d().to_bits(), want.to_bits(), "pixel {pixel} index {index} dim {dim}");
+                }
+            }
+        }
+    }
+
+    /// `next_4d` returns what four `next_1d` calls do, from any dimension (the lane-wise path
+    /// and its fallbacks: beyond the cached dimensions, index ≥ 2^32, independent sampling),
+    /// with the cache warm or cold, and leaves the sampler at the same dimension.
+    #[test]
+    fn next_4d_equals_four_next_1d() {
+        for kind in [SamplerKind::Sobol, SamplerKind::Independent] {
+            for pixel in [0u64, 5, 91_234] {
+                for index in [0u64, 1, 7, 63, 1 << 20, u32::MAX as u64, 1 << 33] {
+                    for start in 0..20u32 {
+                        let mut a = PixelSampler::new(kind, pixel, index, 13);
+                        let mut b = a.clone();
+                        for round in 0..2 {
+                            a.start_sample(index);
+                            b.start_sample(index);
+                            a.skip(start);
+                            b.skip(start);
+                            let four = a.next_4d();
+                            let one = [b.next_1d(), b.next_1d(), b.next_1d(), b.next_1d()];
+                            assert_eq!(four.map(f64::to_bits), one.map(f64::to_bits), "{kind:?} pixel {pixel} index {index} dim {start} round {round}");
+                            assert_eq!(a.dimension(), b.dimension());
+                            assert_eq!(a.next_1d().to_bits(), b.next_1d().to_bits());
+                        }
+                    }
                 }
             }
         }

@@ -27,14 +27,32 @@ pub struct TriangleVerts {
 /// array (4 of 16 bytes per triangle at the peak of a large load, README "Speed", memory per
 /// triangle). Reads as a slice of [`TriangleVerts`] (`len`, `iter`, indexing: what the BVH
 /// build and the shading need); a triangle's material is [`Triangles::material`] (a binary
-/// search over the runs, none for one run).
-#[derive(Clone, Debug, Default, PartialEq)]
+/// search over the runs, none for one run). Small scenes (up to [`DENSE_MATERIALS_MAX`]
+/// triangles) also keep each triangle's material in an array, so the lookup at every hit is
+/// one load instead of the search (the card scene: a few triangles, several runs, hit by
+/// nearly every ray; the search cost it 1.9 % CPU time, README "Speed").
+#[derive(Clone, Debug, Default)]
 pub struct Triangles {
     verts: Vec<TriangleVerts>,
     /// First triangle of each run (strictly increasing; the first run starts at 0).
     starts: Vec<u32>,
     /// Material of each run.
     materials: Vec<u32>,
+    /// Each triangle's material (`u32::MAX`: unassigned), valid exactly when it is as long as
+    /// `verts`: kept up to date while the scene has at most [`DENSE_MATERIALS_MAX`] triangles,
+    /// dropped (emptied) for good when it grows beyond.
+    dense: Vec<u32>,
+}
+
+/// Scenes of at most this many triangles keep a per-triangle material array beside the runs
+/// (≤ 256 KiB; the memory per triangle of large scenes is unchanged).
+pub const DENSE_MATERIALS_MAX: usize = 1 << 16;
+
+/// The triangles and their materials; the per-triangle array is a cache of the runs.
+impl PartialEq for Triangles {
+    fn eq(&self, other: &Self) -> bool {
+        self.verts == other.verts && self.starts == other.starts && self.materials == other.materials
+    }
 }
 
 impl Triangles {
@@ -43,8 +61,21 @@ impl Triangles {
     pub fn push(&mut self, t: Triangle) {
         let i = self.verts.len() as u32;
         self.verts.push(TriangleVerts { v: t.v });
+        self.dense_push(t.material);
         if self.materials.last() != Some(&t.material) || self.starts.is_empty() {
             self.start_run(i, t.material);
+        }
+    }
+
+    /// Extend the per-triangle array by the triangle just pushed (if it is still kept).
+    #[inline]
+    fn dense_push(&mut self, material: u32) {
+        if self.dense.len() + 1 == self.verts.len() {
+            if self.verts.len() <= DENSE_MATERIALS_MAX {
+                self.dense.push(material);
+            } else {
+                self.dense = Vec::new();
+            }
         }
     }
 
@@ -53,6 +84,7 @@ impl Triangles {
     #[inline]
     pub(crate) fn push_unassigned(&mut self, v: [u32; 3]) {
         self.verts.push(TriangleVerts { v });
+        self.dense_push(u32::MAX);
     }
 
     /// Give the triangles `first..` (all added since the last run started, or unassigned) the
@@ -60,6 +92,9 @@ impl Triangles {
     pub(crate) fn assign(&mut self, first: usize, material: u32) {
         if first < self.verts.len() {
             self.start_run(first as u32, material);
+            if self.dense.len() == self.verts.len() {
+                self.dense[first..].fill(material);
+            }
         }
     }
 
@@ -82,6 +117,12 @@ impl Triangles {
     pub fn material(&self, i: usize) -> Option<u32> {
         if i >= self.verts.len() {
             return None;
+        }
+        // The per-triangle array where the scene keeps one (unassigned: the runs say None).
+        if let Some(&m) = self.dense.get(i) {
+            if m != u32::MAX && self.dense.len() == self.verts.len() {
+                return Some(m);
+            }
         }
         // The run is the last one starting at or before i (k = 0: none, and `get` says so).
         let k = match self.starts.as_slice() {
@@ -115,6 +156,9 @@ impl Triangles {
 
     /// Keep the first `n` triangles (and the runs that start among them).
     pub fn truncate(&mut self, n: usize) {
+        if self.dense.len() == self.verts.len() {
+            self.dense.truncate(n);
+        }
         self.verts.truncate(n);
         while self.starts.last().is_some_and(|&s| s as usize >= n) {
             self.starts.pop();
@@ -130,6 +174,7 @@ impl Triangles {
     /// Release unused room.
     pub fn shrink_to_fit(&mut self) {
         self.verts.shrink_to_fit();
+        self.dense.shrink_to_fit();
     }
 }
 
@@ -682,6 +727,52 @@ mod tests {
             assert_eq!(u.material(n), Some(9));
             assert_eq!(u.iter_with_materials().count(), n + 1);
         }
+    }
+
+    /// The same triangles with the per-triangle array dropped: the run search answers alone.
+    fn runs_only(t: &Triangles) -> Triangles {
+        Triangles { dense: Vec::new(), ..t.clone() }
+    }
+
+    /// The per-triangle array answers as the runs do after any sequence of pushes, unassigned
+    /// pushes, assignments and truncations, and a scene that grows past
+    /// `DENSE_MATERIALS_MAX` drops it and still answers.
+    #[test]
+    fn dense_materials_answer_as_the_runs() {
+        let mut rng = 0x1234_5678_9abc_def0_u64;
+        let mut next = |n: u64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng % n
+        };
+        for case in 0..200 {
+            let mut t = Triangles::default();
+            for _ in 0..40 {
+                match next(4) {
+                    0 => t.push(Triangle { v: [0; 3], material: next(4) as u32 }),
+                    1 => t.push_unassigned([0; 3]),
+                    2 => {
+                        let first = next(t.len() as u64 + 2) as usize;
+                        t.assign(first, next(4) as u32);
+                    }
+                    _ => {
+                        let n = next(t.len() as u64 + 1) as usize;
+                        t.truncate(n);
+                    }
+                }
+                assert_eq!(t.dense.len(), t.len(), "case {case}: the array is kept for a small scene");
+                assert_eq!(per_triangle(&t), per_triangle(&runs_only(&t)), "case {case}");
+            }
+        }
+        let mut big = Triangles::default();
+        for i in 0..DENSE_MATERIALS_MAX + 10 {
+            big.push(Triangle { v: [0; 3], material: (i / 1000) as u32 });
+        }
+        assert!(big.dense.is_empty());
+        assert_eq!(big.material(DENSE_MATERIALS_MAX + 5), Some(((DENSE_MATERIALS_MAX + 5) / 1000) as u32));
+        big.truncate(10);
+        assert_eq!(per_triangle(&big), per_triangle(&runs_only(&big)));
     }
 
     #[test]
