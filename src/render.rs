@@ -225,6 +225,9 @@ where
     })
 }
 
+/// Camera samples of a pixel whose rays are generated together before their paths are traced.
+const CAMERA_BATCH: u32 = 4;
+
 /// One row's work of a pass: what [`render_row`] needs besides the row's pixels.
 struct RowJob<'a, F: ?Sized, P> {
     camera: &'a PupilCamera,
@@ -296,37 +299,53 @@ where
             true => camera.chief_ray(col as f64 + 0.5, row as f64 + 0.5).map(|(o, d)| probe(o, d).unwrap_or(f64::INFINITY)),
             false => None,
         };
-        for s in s0..s1 {
-            sampler.start_sample(s as u64);
-            // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
-            let [jx, jy, pu, pv] = sampler.next_4d();
-            // Diffraction takes two more camera dimensions (crate::psf).
-            let ray = if camera.samples_psf() {
-                let (psf, (pu, pv)) = match depth {
-                    // Through focus every pupil ray of a sample meets one object point, so the
-                    // blur is the PSF offset's alone: it takes dimensions 2–3, which Sobol'
-                    // stratifies jointly with the pixel's (on 4–5 the image converged at the
-                    // Monte Carlo rate; README "Speed against error of the Zemax-grade stack").
-                    Some(_) => ((pu, pv), sampler.next_2d()),
-                    None => (sampler.next_2d(), (pu, pv)),
+        // Samples in batches of CAMERA_BATCH: first the camera rays of the batch (independent
+        // of each other, so their sampler and camera arithmetic overlaps in the pipeline),
+        // then each ray's path in sample order; the sampler is re-seeded for each path at the
+        // dimension its camera ray stopped at, so every value is as in one-by-one order.
+        let mut s = s0;
+        while s < s1 {
+            let n = (s1 - s).min(CAMERA_BATCH);
+            let mut rays: [Option<CameraRay>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
+            let mut next_dim = [0u32; CAMERA_BATCH as usize];
+            for k in 0..n as usize {
+                sampler.start_sample((s + k as u32) as u64);
+                // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
+                let [jx, jy, pu, pv] = sampler.next_4d();
+                // Diffraction takes two more camera dimensions (crate::psf).
+                rays[k] = if camera.samples_psf() {
+                    let (psf, (pu, pv)) = match depth {
+                        // Through focus every pupil ray of a sample meets one object point, so the
+                        // blur is the PSF offset's alone: it takes dimensions 2–3, which Sobol'
+                        // stratifies jointly with the pixel's (on 4–5 the image converged at the
+                        // Monte Carlo rate; README "Speed against error of the Zemax-grade stack").
+                        Some(_) => ((pu, pv), sampler.next_2d()),
+                        None => (sampler.next_2d(), (pu, pv)),
+                    };
+                    camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
+                } else {
+                    camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
                 };
-                camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
-            } else {
-                camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
-            };
-            match ray {
-                Some(ray) => {
-                    let mut sample = li.sample_li(&ray, &mut sampler);
-                    if let Some(c) = ray.channel {
-                        sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                next_dim[k] = sampler.dimension();
+            }
+            for k in 0..n as usize {
+                match rays[k] {
+                    Some(ray) => {
+                        sampler.start_sample((s + k as u32) as u64);
+                        sampler.skip(next_dim[k]);
+                        let mut sample = li.sample_li(&ray, &mut sampler);
+                        if let Some(c) = ray.channel {
+                            sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                        }
+                        px.add_sample(ray.weight, &sample);
                     }
-                    px.add_sample(ray.weight, &sample);
-                }
-                None => {
-                    px.add_vignetted();
-                    vig += 1;
+                    None => {
+                        px.add_vignetted();
+                        vig += 1;
+                    }
                 }
             }
+            s += n;
         }
     }
     vig
