@@ -156,7 +156,15 @@ impl<'a> Integrator<'a> {
     /// the render loop's AVX2 copy (crate::render) then compiles the path loop for AVX2 too.
     #[inline(always)]
     pub fn li(&self, ray: &Ray, sampler: &mut PixelSampler) -> PathSample {
+        self.li_from(ray, self.accel.intersect(ray), sampler)
+    }
+
+    /// [`li`](Self::li) given the camera ray's closest hit `first` (`accel.intersect(ray)`,
+    /// traced ahead by the render loop for a batch of camera rays).
+    #[inline(always)]
+    pub fn li_from(&self, ray: &Ray, first: Option<Hit>, sampler: &mut PixelSampler) -> PathSample {
         let scene = self.scene;
+        let mut first = Some(first);
         let mut l = Rgb::BLACK;
         let mut beta = Rgb::WHITE;
         let mut ray = *ray;
@@ -171,7 +179,11 @@ impl<'a> Integrator<'a> {
         // Distance travelled through alpha pass-throughs before the first opaque hit.
         let mut pass_dist = 0.0f32;
         loop {
-            let Some(hit) = self.accel.intersect(&ray) else {
+            let hit = match first.take() {
+                Some(h) => h,
+                None => self.accel.intersect(&ray),
+            };
+            let Some(hit) = hit else {
                 if scene.environment_map.is_some() {
                     let env = Rgb(scene.environment_radiance(ray.dir));
                     let w = prev_bsdf_pdf.map_or(1.0, |pb| power_heuristic(pb, self.lights.pdf_environment(scene, ray.dir)));
@@ -289,9 +301,16 @@ impl<'a> Integrator<'a> {
 /// f32 precision (`pipeline::accel_ray`), then [`Integrator::li`], both inlined into the loop
 /// and so into its AVX2 copy.
 impl crate::render::SampleLi for Integrator<'_> {
+    /// The camera ray in f32 and its closest hit.
+    type First = (Ray, Option<Hit>);
     #[inline(always)]
-    fn sample_li(&self, ray: &crate::camera::CameraRay, sampler: &mut PixelSampler) -> PathSample {
-        self.li(&crate::pipeline::accel_ray(ray), sampler)
+    fn trace_first(&self, ray: &crate::camera::CameraRay) -> (Ray, Option<Hit>) {
+        let r = crate::pipeline::accel_ray(ray);
+        (r, self.accel.intersect(&r))
+    }
+    #[inline(always)]
+    fn shade(&self, _ray: &crate::camera::CameraRay, first: (Ray, Option<Hit>), sampler: &mut PixelSampler) -> PathSample {
+        self.li_from(&first.0, first.1, sampler)
     }
 }
 

@@ -133,13 +133,25 @@ where
 /// the whole path loop lands in the loop's AVX2 copy. A closure's body is a function of its
 /// own that LLVM declines to inline there (the card scene's `li` closure was an out-of-line,
 /// portable call per sample, ≈ 1120 instructions: callgrind, README "Speed").
+///
+/// It comes in two steps so that the loop can trace a batch of camera rays before it shades
+/// them: `trace_first` (the camera ray's closest hit; it draws no sampler dimension) and
+/// `shade` (the path from there). The batch's `trace_first` calls are the seam for a packet
+/// traversal of camera rays.
 pub trait SampleLi: Sync {
-    fn sample_li(&self, ray: &CameraRay, sampler: &mut PixelSampler) -> PathSample;
+    /// What `trace_first` hands to `shade`.
+    type First: Copy;
+    fn trace_first(&self, ray: &CameraRay) -> Self::First;
+    fn shade(&self, ray: &CameraRay, first: Self::First, sampler: &mut PixelSampler) -> PathSample;
 }
 
+/// A closure traces nothing ahead: `shade` is the whole call.
 impl<F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync> SampleLi for F {
+    type First = ();
     #[inline(always)]
-    fn sample_li(&self, ray: &CameraRay, sampler: &mut PixelSampler) -> PathSample {
+    fn trace_first(&self, _ray: &CameraRay) {}
+    #[inline(always)]
+    fn shade(&self, ray: &CameraRay, _first: (), sampler: &mut PixelSampler) -> PathSample {
         self(ray, sampler)
     }
 }
@@ -328,18 +340,23 @@ where
                 };
                 next_dim[k] = sampler.dimension();
             }
+            // The batch's first hits (independent traversals), then the paths in sample order.
+            let mut firsts: [Option<F::First>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
             for k in 0..n as usize {
-                match rays[k] {
-                    Some(ray) => {
+                firsts[k] = rays[k].as_ref().map(|ray| li.trace_first(ray));
+            }
+            for k in 0..n as usize {
+                match (rays[k], firsts[k]) {
+                    (Some(ray), Some(first)) => {
                         sampler.start_sample((s + k as u32) as u64);
                         sampler.skip(next_dim[k]);
-                        let mut sample = li.sample_li(&ray, &mut sampler);
+                        let mut sample = li.shade(&ray, first, &mut sampler);
                         if let Some(c) = ray.channel {
                             sample.rgb = crate::psf::select_channel(sample.rgb, c);
                         }
                         px.add_sample(ray.weight, &sample);
                     }
-                    None => {
+                    _ => {
                         px.add_vignetted();
                         vig += 1;
                     }
