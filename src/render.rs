@@ -14,6 +14,12 @@
 //! counts and the error estimate, which runs sequentially in pixel order. The image is therefore
 //! bit-identical for any thread count.
 //!
+//! **Batches.** A pixel's samples go in batches of four ([`SampleLi`]): the batch's camera
+//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`), then their closest
+//! hits, then each path in sample-index order with the sampler re-seeded at the dimension its
+//! camera ray stopped at. Every value is the one-by-one order's (the same operations per
+//! sample); only independent work of four samples now sits side by side in the pipeline.
+//!
 //! **Instruction sets.** Each row runs in one of two compilations of the same loop, chosen once
 //! per render: an AVX2 + FMA + BMI2 copy where the CPU has them (`render_row_avx2`), else the
 //! portable x86-64 baseline one; both compute the same values in the same order, so the image
@@ -272,12 +278,14 @@ fn avx2_available() -> bool {
 }
 
 /// [`render_row`] compiled for AVX2 + FMA + BMI2, with what is inlined into it: the sampler, the
-/// camera ray, the integrator's path loop (`Integrator::li` is always inlined), the film; calls
+/// camera ray, the integrator's path loop (`Integrator::li_from` is always inlined, and scene
+/// renders pass the integrator itself as the [`SampleLi`]: a closure around it stayed an
+/// out-of-line portable call, session 5 to 6), the film; calls
 /// that stay out of line (traversal, which has its own AVX2 kernel, lights, textures, BSDFs)
 /// run their portable code. Rust never fuses a multiply and an add unless asked (`mul_add`,
 /// correctly rounded either way) and never reorders float operations, so the values are the
-/// portable loop's bit for bit; only the instructions differ (callgrind: 1787 → ≈ 1570 per
-/// camera sample on the card scene, README "Speed").
+/// portable loop's bit for bit; only the instructions differ (README "Speed", "The per-sample
+/// path, session 6").
 ///
 /// # Safety
 /// The CPU must support avx2, fma and bmi2 ([`avx2_available`]).
