@@ -7,6 +7,8 @@
 #   render  `tiltlens render scenes/cards/cards.toml` (845 x 700, 64 spp, the scene's defaults):
 #           the whole process, the render time from the sidecar's result.elapsed_s, and the CPU
 #           time (user + sys, /usr/bin/time), the least load-sensitive of the three
+#   render1 the same render with `--threads 1` (user + sys of one thread: the steadiest figure
+#           on a loaded machine; README "The per-sample path, session 6")
 #   sweep4  `tiltlens sweep scenes/cards/cards.toml --scale 4` (13 frames 845 x 700, 64 spp,
 #           ground truth and pinhole reference), whole process, plus the per-frame render times
 #           from the JSON report
@@ -28,9 +30,10 @@ for what in ${WHAT[@]}; do
     for w in A B; do
       bin=$A; [ $w = B ] && bin=$B
       case $what in
-        render)
+        render|render1)
+          threads=(); [ $what = render1 ] && threads=(--threads 1)
           t0=$(date +%s.%N)
-          /usr/bin/time -f "%U %S" -o "$OUT/time_$w" "$bin" render scenes/cards/cards.toml -o "$OUT/render_$w.exr" --quiet --force > /dev/null
+          /usr/bin/time -f "%U %S" -o "$OUT/time_$w" "$bin" render scenes/cards/cards.toml "${threads[@]}" -o "$OUT/render_$w.exr" --quiet --force > /dev/null
           t1=$(date +%s.%N)
           r=$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['result']['elapsed_s'])" "$OUT/render_$w.json")
           cpu=$(awk '{print $1 + $2}' "$OUT/time_$w")
@@ -51,7 +54,7 @@ for what in ${WHAT[@]}; do
   wa=$(cut -d' ' -f1 "$OUT/$what.A" | med); wb=$(cut -d' ' -f1 "$OUT/$what.B" | med)
   ra=$(cut -d' ' -f2 "$OUT/$what.A" | med); rb=$(cut -d' ' -f2 "$OUT/$what.B" | med)
   echo "$what: whole process A ${wa} s, B ${wb} s, B/A $(echo "scale=3; $wb / $wa" | bc); render A ${ra} s, B ${rb} s, B/A $(echo "scale=3; $rb / $ra" | bc)   (load $(load))"
-  if [ "$what" = render ]; then
+  if [ "$what" = render ] || [ "$what" = render1 ]; then
     ca=$(cut -d' ' -f3 "$OUT/$what.A" | med); cb=$(cut -d' ' -f3 "$OUT/$what.B" | med)
     echo "$what: CPU (user + sys) A ${ca} s, B ${cb} s, B/A $(echo "scale=3; $cb / $ca" | bc)"
   fi
