@@ -321,8 +321,9 @@ where
         };
         // Samples in batches of CAMERA_BATCH: first the camera rays of the batch (independent
         // of each other, so their sampler and camera arithmetic overlaps in the pipeline),
-        // then each ray's path in sample order; the sampler is re-seeded for each path at the
-        // dimension its camera ray stopped at, so every value is as in one-by-one order.
+        // then their closest hits, then each ray's path in sample order; the sampler is
+        // re-seeded for each path at the dimension its camera ray stopped at, so every value
+        // is as in one-by-one order. (Batches of 8 measured no faster, README "Speed".)
         let mut s = s0;
         while s < s1 {
             let n = (s1 - s).min(CAMERA_BATCH);
