@@ -14,6 +14,12 @@
 //! counts and the error estimate, which runs sequentially in pixel order. The image is therefore
 //! bit-identical for any thread count.
 //!
+//! **Batches.** A pixel's samples go in batches of four ([`SampleLi`]): the batch's camera
+//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`), then their closest
+//! hits, then each path in sample-index order with the sampler re-seeded at the dimension its
+//! camera ray stopped at. Every value is the one-by-one order's (the same operations per
+//! sample); only independent work of four samples now sits side by side in the pipeline.
+//!
 //! **Instruction sets.** Each row runs in one of two compilations of the same loop, chosen once
 //! per render: an AVX2 + FMA + BMI2 copy where the CPU has them (`render_row_avx2`), else the
 //! portable x86-64 baseline one; both compute the same values in the same order, so the image
@@ -123,6 +129,45 @@ where
     F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
+    render_with(camera, opts, progress, &li, probe)
+}
+
+/// What the render loop calls per camera sample: the radiance along the camera ray (drawing
+/// its dimensions from the sampler) with the first hit's auxiliary data. Every
+/// `Fn(&CameraRay, &mut PixelSampler) -> PathSample` is one ([`render`], [`render_probed`]);
+/// the scene's integrator is one too (`crate::integrator`), with its method always inlined, so
+/// the whole path loop lands in the loop's AVX2 copy. A closure's body is a function of its
+/// own that LLVM declines to inline there (the card scene's `li` closure was an out-of-line,
+/// portable call per sample, ≈ 1120 instructions: callgrind, README "Speed").
+///
+/// It comes in two steps so that the loop can trace a batch of camera rays before it shades
+/// them: `trace_first` (the camera ray's closest hit; it draws no sampler dimension) and
+/// `shade` (the path from there). The batch's `trace_first` calls are the seam for a packet
+/// traversal of camera rays.
+pub trait SampleLi: Sync {
+    /// What `trace_first` hands to `shade`.
+    type First: Copy;
+    fn trace_first(&self, ray: &CameraRay) -> Self::First;
+    fn shade(&self, ray: &CameraRay, first: Self::First, sampler: &mut PixelSampler) -> PathSample;
+}
+
+/// A closure traces nothing ahead: `shade` is the whole call.
+impl<F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync> SampleLi for F {
+    type First = ();
+    #[inline(always)]
+    fn trace_first(&self, _ray: &CameraRay) {}
+    #[inline(always)]
+    fn shade(&self, ray: &CameraRay, _first: (), sampler: &mut PixelSampler) -> PathSample {
+        self(ray, sampler)
+    }
+}
+
+/// [`render_probed`] with any [`SampleLi`] (the scene renders pass their integrator).
+pub fn render_with<L, P>(camera: &PupilCamera, opts: &DriverConfig, progress: bool, li: &L, probe: P) -> Result<RenderResult>
+where
+    L: SampleLi + ?Sized,
+    P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
+{
     opts.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads.unwrap_or(0))
@@ -148,7 +193,7 @@ where
         bar.set_message(format!("pass {} ({s1} spp)", k + 1));
         pool.install(|| {
             film.pixels.par_chunks_mut(w as usize).enumerate().for_each(|(row, pixels)| {
-                let rows = RowJob { camera, opts, li: &li, probe: &probe, row, s0, s1 };
+                let rows = RowJob { camera, opts, li, probe: &probe, row, s0, s1 };
                 let vig = match avx2 {
                     // SAFETY: `avx2` is true only when the CPU reports every feature it enables.
                     #[cfg(target_arch = "x86_64")]
@@ -198,8 +243,11 @@ where
     })
 }
 
+/// Camera samples of a pixel whose rays are generated together before their paths are traced.
+const CAMERA_BATCH: u32 = 4;
+
 /// One row's work of a pass: what [`render_row`] needs besides the row's pixels.
-struct RowJob<'a, F, P> {
+struct RowJob<'a, F: ?Sized, P> {
     camera: &'a PupilCamera,
     opts: &'a DriverConfig,
     li: &'a F,
@@ -230,12 +278,14 @@ fn avx2_available() -> bool {
 }
 
 /// [`render_row`] compiled for AVX2 + FMA + BMI2, with what is inlined into it: the sampler, the
-/// camera ray, the integrator's path loop (`Integrator::li` is always inlined), the film; calls
+/// camera ray, the integrator's path loop (`Integrator::li_from` is always inlined, and scene
+/// renders pass the integrator itself as the [`SampleLi`]: a closure around it stayed an
+/// out-of-line portable call, session 5 to 6), the film; calls
 /// that stay out of line (traversal, which has its own AVX2 kernel, lights, textures, BSDFs)
 /// run their portable code. Rust never fuses a multiply and an add unless asked (`mul_add`,
 /// correctly rounded either way) and never reorders float operations, so the values are the
-/// portable loop's bit for bit; only the instructions differ (callgrind: 1787 → ≈ 1570 per
-/// camera sample on the card scene, README "Speed").
+/// portable loop's bit for bit; only the instructions differ (README "Speed", "The per-sample
+/// path, session 6").
 ///
 /// # Safety
 /// The CPU must support avx2, fma and bmi2 ([`avx2_available`]).
@@ -243,7 +293,7 @@ fn avx2_available() -> bool {
 #[target_feature(enable = "avx2,fma,bmi1,bmi2")]
 unsafe fn render_row_avx2<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
-    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
     render_row(job, pixels)
@@ -253,7 +303,7 @@ where
 #[inline(always)]
 fn render_row<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
-    F: Fn(&CameraRay, &mut PixelSampler) -> PathSample + Sync,
+    F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
     let RowJob { camera, opts, li, probe, row, s0, s1 } = *job;
@@ -269,37 +319,59 @@ where
             true => camera.chief_ray(col as f64 + 0.5, row as f64 + 0.5).map(|(o, d)| probe(o, d).unwrap_or(f64::INFINITY)),
             false => None,
         };
-        for s in s0..s1 {
-            sampler.start_sample(s as u64);
-            let (jx, jy) = sampler.next_2d();
-            let (pu, pv) = sampler.next_2d();
-            // Diffraction takes two more camera dimensions (crate::psf).
-            let ray = if camera.samples_psf() {
-                let (psf, (pu, pv)) = match depth {
-                    // Through focus every pupil ray of a sample meets one object point, so the
-                    // blur is the PSF offset's alone: it takes dimensions 2–3, which Sobol'
-                    // stratifies jointly with the pixel's (on 4–5 the image converged at the
-                    // Monte Carlo rate; README "Speed against error of the Zemax-grade stack").
-                    Some(_) => ((pu, pv), sampler.next_2d()),
-                    None => (sampler.next_2d(), (pu, pv)),
+        // Samples in batches of CAMERA_BATCH: first the camera rays of the batch (independent
+        // of each other, so their sampler and camera arithmetic overlaps in the pipeline),
+        // then their closest hits, then each ray's path in sample order; the sampler is
+        // re-seeded for each path at the dimension its camera ray stopped at, so every value
+        // is as in one-by-one order. (Batches of 8 measured no faster, README "Speed".)
+        let mut s = s0;
+        while s < s1 {
+            let n = (s1 - s).min(CAMERA_BATCH);
+            let mut rays: [Option<CameraRay>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
+            let mut next_dim = [0u32; CAMERA_BATCH as usize];
+            for k in 0..n as usize {
+                sampler.start_sample((s + k as u32) as u64);
+                // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
+                let [jx, jy, pu, pv] = sampler.next_4d();
+                // Diffraction takes two more camera dimensions (crate::psf).
+                rays[k] = if camera.samples_psf() {
+                    let (psf, (pu, pv)) = match depth {
+                        // Through focus every pupil ray of a sample meets one object point, so the
+                        // blur is the PSF offset's alone: it takes dimensions 2–3, which Sobol'
+                        // stratifies jointly with the pixel's (on 4–5 the image converged at the
+                        // Monte Carlo rate; README "Speed against error of the Zemax-grade stack").
+                        Some(_) => ((pu, pv), sampler.next_2d()),
+                        None => (sampler.next_2d(), (pu, pv)),
+                    };
+                    camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
+                } else {
+                    camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
                 };
-                camera.generate_ray_psf(col as f64 + jx, row as f64 + jy, pu, pv, psf, depth)
-            } else {
-                camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
-            };
-            match ray {
-                Some(ray) => {
-                    let mut sample = li(&ray, &mut sampler);
-                    if let Some(c) = ray.channel {
-                        sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                next_dim[k] = sampler.dimension();
+            }
+            // The batch's first hits (independent traversals), then the paths in sample order.
+            let mut firsts: [Option<F::First>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
+            for k in 0..n as usize {
+                firsts[k] = rays[k].as_ref().map(|ray| li.trace_first(ray));
+            }
+            for k in 0..n as usize {
+                match (rays[k], firsts[k]) {
+                    (Some(ray), Some(first)) => {
+                        sampler.start_sample((s + k as u32) as u64);
+                        sampler.skip(next_dim[k]);
+                        let mut sample = li.shade(&ray, first, &mut sampler);
+                        if let Some(c) = ray.channel {
+                            sample.rgb = crate::psf::select_channel(sample.rgb, c);
+                        }
+                        px.add_sample(ray.weight, &sample);
                     }
-                    px.add_sample(ray.weight, &sample);
-                }
-                None => {
-                    px.add_vignetted();
-                    vig += 1;
+                    _ => {
+                        px.add_vignetted();
+                        vig += 1;
+                    }
                 }
             }
+            s += n;
         }
     }
     vig
