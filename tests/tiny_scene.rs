@@ -9,7 +9,7 @@
 use glam::Vec3;
 mod common;
 
-use common::rays::{mesh_scene, random_rays, surface_rays};
+use common::rays::{grid_rays, grid_scene, mesh_scene, random_rays, surface_rays};
 use common::Rng;
 use tiltlens::accel::{intersect_brute_force, Accel, Hit, Ray};
 use tiltlens::scene::Scene;
@@ -51,42 +51,6 @@ fn compare(scene: &Scene, rays: &[Ray]) -> (usize, usize) {
     (hits, ties)
 }
 
-/// Quads of a `w x h` grid of unit squares in z = 0 (two triangles each, integer vertices).
-fn grid(w: u32, h: u32) -> Scene {
-    let mut positions = Vec::new();
-    for j in 0..=h {
-        for i in 0..=w {
-            positions.push(Vec3::new(i as f32, j as f32, 0.0));
-        }
-    }
-    let id = |i: u32, j: u32| j * (w + 1) + i;
-    let mut faces = Vec::new();
-    for j in 0..h {
-        for i in 0..w {
-            faces.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            faces.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
-    mesh_scene(positions, &faces)
-}
-
-/// Rays at the grid's vertices, edge midpoints and diagonal midpoints (exact coordinates).
-fn grid_rays(w: u32, h: u32, n: usize, rng: &mut Rng) -> Vec<Ray> {
-    (0..n)
-        .map(|k| {
-            let x = (rng.next_u64() % (2 * w as u64 + 1)) as f32 * 0.5;
-            let y = (rng.next_u64() % (2 * h as u64 + 1)) as f32 * 0.5;
-            let target = Vec3::new(x, y, 0.0);
-            let side = if k % 5 == 0 { -1.0 } else { 1.0 };
-            let origin = if k % 3 == 0 {
-                target + Vec3::new(0.0, 0.0, side * 10.0)
-            } else {
-                target + Vec3::new(rng.range_f32(-5.0, 5.0), rng.range_f32(-5.0, 5.0), side * rng.range_f32(1.0, 20.0))
-            };
-            Ray::new(origin, target - origin)
-        })
-        .collect()
-}
 
 #[test]
 fn grids_with_shared_edges_match_the_tree_walk() {
@@ -94,7 +58,7 @@ fn grids_with_shared_edges_match_the_tree_walk() {
     let mut ties = 0;
     // 2, 4, 8, 12 and 16 triangles; the 4 x 4 grid (32) takes the tree walk.
     for (w, h) in [(1, 1), (2, 1), (2, 2), (3, 2), (4, 2), (4, 4)] {
-        let scene = grid(w, h);
+        let scene = grid_scene(w, h);
         let rays = grid_rays(w, h, 4000, &mut rng);
         let (hit, tie) = compare(&scene, &rays);
         assert!(hit > 2000, "{w} x {h}: {hit} hits");

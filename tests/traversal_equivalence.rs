@@ -28,48 +28,13 @@ use rayon::prelude::*;
 mod common;
 
 use common::mesh::icosphere;
-use common::rays::{mesh_scene, random_rays, surface_rays};
+use common::rays::{grid_rays, grid_scene, mesh_scene, random_rays, surface_rays};
 use common::Rng;
 use tiltlens::accel::{intersect_brute_force, occluded_brute_force, Accel, BuildQuality, Hit, Ray, Traversal};
 use tiltlens::scene::Scene;
 
-/// A 64 x 64 grid of unit quads (two triangles each) in the plane z = 0, integer vertices.
-fn grid_scene() -> Scene {
-    const N: u32 = 64;
-    let mut positions = Vec::new();
-    for j in 0..=N {
-        for i in 0..=N {
-            positions.push(Vec3::new(i as f32, j as f32, 0.0));
-        }
-    }
-    let id = |i: u32, j: u32| j * (N + 1) + i;
-    let mut faces = Vec::new();
-    for j in 0..N {
-        for i in 0..N {
-            faces.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
-            faces.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
-        }
-    }
-    mesh_scene(positions, &faces)
-}
-
-/// Rays from above (and some from below) aimed at grid vertices, edge midpoints and quad
-/// diagonals' midpoints: every target has exact coordinates (multiples of 0.5).
-fn grid_rays(n: usize, rng: &mut Rng) -> Vec<Ray> {
-    (0..n)
-        .map(|k| {
-            let target = Vec3::new((rng.next_u64() % 129) as f32 * 0.5, (rng.next_u64() % 129) as f32 * 0.5, 0.0);
-            let side = if k % 5 == 0 { -1.0 } else { 1.0 };
-            // Axis-aligned for a third of them (exact t), oblique otherwise.
-            let origin = if k % 3 == 0 {
-                target + Vec3::new(0.0, 0.0, side * 10.0)
-            } else {
-                target + Vec3::new(rng.range_f32(-5.0, 5.0), rng.range_f32(-5.0, 5.0), side * rng.range_f32(1.0, 20.0))
-            };
-            Ray::new(origin, target - origin)
-        })
-        .collect()
-}
+/// The 64 x 64 grid of [`grid_scene`] and rays at its edges and vertices.
+const GRID: u32 = 64;
 
 
 
@@ -243,8 +208,8 @@ fn icosphere_same_hits_as_cwbvh() {
 #[test]
 fn grid_edges_and_vertices_same_hits_as_cwbvh() {
     let mut rng = Rng(9);
-    let scene = grid_scene();
-    let rays = grid_rays(100_000, &mut rng);
+    let scene = grid_scene(GRID, GRID);
+    let rays = grid_rays(GRID, GRID, 100_000, &mut rng);
     let t = compare(&scene, &rays);
     eprintln!("grid edges/vertices: {t:?}");
     // Nearly every ray hits (targets lie on the grid; a few on the outer boundary).
@@ -257,8 +222,8 @@ fn grid_edges_and_vertices_same_hits_as_cwbvh() {
 #[test]
 fn grid_default_build_matches_brute_force() {
     let mut rng = Rng(10);
-    let scene = grid_scene();
-    let rays = grid_rays(30_000, &mut rng);
+    let scene = grid_scene(GRID, GRID);
+    let rays = grid_rays(GRID, GRID, 30_000, &mut rng);
     let fast = Accel::build(&scene).unwrap();
     let mut portable = Accel::build(&scene).unwrap();
     portable.force_scalar_node_test();
@@ -469,7 +434,7 @@ fn packets_tiny_and_huge_scenes_match_single_rays() {
 
 #[test]
 fn packets_grid_edges_and_vertices_match_single_rays() {
-    let scene = grid_scene();
+    let scene = grid_scene(GRID, GRID);
     // Packets from points above the grid aimed exactly at 8 x 8 blocks of grid vertices, edge
     // midpoints and quad centres (multiples of 0.5): ties on nearly every ray.
     let mut rng = Rng(23);
