@@ -104,73 +104,54 @@ mod x86 {
     #[derive(Clone, Copy)]
     pub(in crate::accel) struct Avx8(pub(in crate::accel) __m256);
 
-    // SAFETY (every block below): SSE2 is baseline; the AVX methods are reached only from
-    // functions compiled with `avx2`, called after the CPU reported it.
-    impl Lanes for Sse4 {
-        #[inline(always)]
-        fn splat(x: f32) -> Self {
-            Sse4(unsafe { _mm_set1_ps(x) })
-        }
-        #[inline(always)]
-        fn mul(self, b: Self) -> Self {
-            Sse4(unsafe { _mm_mul_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn sub(self, b: Self) -> Self {
-            Sse4(unsafe { _mm_sub_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn add(self, b: Self) -> Self {
-            Sse4(unsafe { _mm_add_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn div(self, b: Self) -> Self {
-            Sse4(unsafe { _mm_div_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn pass(u: Self, v: Self, t: Self, tmin: Self, tmax: Self) -> u32 {
-            unsafe {
-                let (zero, one) = (_mm_setzero_ps(), _mm_set1_ps(1.0));
-                let ok = _mm_and_ps(_mm_cmpge_ps(u.0, zero), _mm_cmple_ps(u.0, one));
-                let ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(v.0, zero), _mm_cmple_ps(_mm_add_ps(u.0, v.0), one)));
-                let ok = _mm_and_ps(ok, _mm_and_ps(_mm_cmpge_ps(t.0, tmin.0), _mm_cmplt_ps(t.0, tmax.0)));
-                _mm_movemask_ps(ok) as u32
+    /// [`Lanes`] for a register type from its intrinsics: the two impls differ only in names.
+    macro_rules! lanes_impl {
+        ($t:ident, $set1:ident, $mul:ident, $sub:ident, $add:ident, $div:ident, $zero:ident,
+         $and:ident, $movemask:ident, ge: $ge:expr, le: $le:expr, lt: $lt:expr) => {
+            // SAFETY (every block): SSE2 is baseline; the AVX methods are reached only from
+            // functions compiled with `avx2`, called after the CPU reported it.
+            impl Lanes for $t {
+                #[inline(always)]
+                fn splat(x: f32) -> Self {
+                    $t(unsafe { $set1(x) })
+                }
+                #[inline(always)]
+                fn mul(self, b: Self) -> Self {
+                    $t(unsafe { $mul(self.0, b.0) })
+                }
+                #[inline(always)]
+                fn sub(self, b: Self) -> Self {
+                    $t(unsafe { $sub(self.0, b.0) })
+                }
+                #[inline(always)]
+                fn add(self, b: Self) -> Self {
+                    $t(unsafe { $add(self.0, b.0) })
+                }
+                #[inline(always)]
+                fn div(self, b: Self) -> Self {
+                    $t(unsafe { $div(self.0, b.0) })
+                }
+                #[inline(always)]
+                fn pass(u: Self, v: Self, t: Self, tmin: Self, tmax: Self) -> u32 {
+                    unsafe {
+                        let (zero, one) = ($zero(), $set1(1.0));
+                        let (ge, le, lt) = ($ge, $le, $lt);
+                        let ok = $and(ge(u.0, zero), le(u.0, one));
+                        let ok = $and(ok, $and(ge(v.0, zero), le($add(u.0, v.0), one)));
+                        let ok = $and(ok, $and(ge(t.0, tmin.0), lt(t.0, tmax.0)));
+                        $movemask(ok) as u32
+                    }
+                }
             }
-        }
+        };
     }
 
-    impl Lanes for Avx8 {
-        #[inline(always)]
-        fn splat(x: f32) -> Self {
-            Avx8(unsafe { _mm256_set1_ps(x) })
-        }
-        #[inline(always)]
-        fn mul(self, b: Self) -> Self {
-            Avx8(unsafe { _mm256_mul_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn sub(self, b: Self) -> Self {
-            Avx8(unsafe { _mm256_sub_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn add(self, b: Self) -> Self {
-            Avx8(unsafe { _mm256_add_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn div(self, b: Self) -> Self {
-            Avx8(unsafe { _mm256_div_ps(self.0, b.0) })
-        }
-        #[inline(always)]
-        fn pass(u: Self, v: Self, t: Self, tmin: Self, tmax: Self) -> u32 {
-            unsafe {
-                let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
-                let ge = |a, b| _mm256_cmp_ps::<_CMP_GE_OQ>(a, b);
-                let le = |a, b| _mm256_cmp_ps::<_CMP_LE_OQ>(a, b);
-                let ok = _mm256_and_ps(ge(u.0, zero), le(u.0, one));
-                let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(v.0, zero), le(_mm256_add_ps(u.0, v.0), one)));
-                let ok = _mm256_and_ps(ok, _mm256_and_ps(ge(t.0, tmin.0), _mm256_cmp_ps::<_CMP_LT_OQ>(t.0, tmax.0)));
-                _mm256_movemask_ps(ok) as u32
-            }
-        }
-    }
+    // Ordered comparisons throughout: a NaN lane fails.
+    lanes_impl!(Sse4, _mm_set1_ps, _mm_mul_ps, _mm_sub_ps, _mm_add_ps, _mm_div_ps, _mm_setzero_ps,
+        _mm_and_ps, _mm_movemask_ps,
+        ge: |a, b| _mm_cmpge_ps(a, b), le: |a, b| _mm_cmple_ps(a, b), lt: |a, b| _mm_cmplt_ps(a, b));
+    lanes_impl!(Avx8, _mm256_set1_ps, _mm256_mul_ps, _mm256_sub_ps, _mm256_add_ps, _mm256_div_ps,
+        _mm256_setzero_ps, _mm256_and_ps, _mm256_movemask_ps,
+        ge: |a, b| _mm256_cmp_ps::<_CMP_GE_OQ>(a, b), le: |a, b| _mm256_cmp_ps::<_CMP_LE_OQ>(a, b),
+        lt: |a, b| _mm256_cmp_ps::<_CMP_LT_OQ>(a, b));
 }
