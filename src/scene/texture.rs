@@ -133,23 +133,36 @@ pub fn decode_texture(bytes: &[u8], name: &str, source: &Path, opts: TextureOpti
     if width == 0 || height == 0 {
         return Err(Error::parse(source, format!("texture `{name}` has no texels ({width}x{height})")));
     }
-    let rgb = img.to_rgb32f();
-    // 8-bit images: decode through a 256-entry table (exactly the EOTF of k/255).
-    let lut: Vec<f32> = (0..256).map(|k| srgb_to_linear(k as f32 / 255.0)).collect();
     let eight_bit = matches!(img.color().bytes_per_pixel() / img.color().channel_count(), 1);
-    let texels = rgb
-        .pixels()
-        .map(|p| {
-            let mut t = [p.0[0], p.0[1], p.0[2]];
-            if opts.color_space == ColorSpace::Srgb {
-                for c in &mut t {
-                    *c = if eight_bit { lut[(*c * 255.0).round().clamp(0.0, 255.0) as usize] } else { srgb_to_linear(c.clamp(0.0, 1.0)) };
-                }
-            }
-            t
-        })
-        .collect();
+    let texels: Vec<[f32; 3]> = if eight_bit {
+        // 8-bit images: every code through a 256-entry table (a float image and a round trip
+        // back to the code cost ≈ 60 instructions per channel, a third of the card scene's
+        // load: callgrind, README "Speed").
+        let lut = eight_bit_table(opts.color_space);
+        img.to_rgb8().pixels().map(|p| [lut[p.0[0] as usize], lut[p.0[1] as usize], lut[p.0[2] as usize]]).collect()
+    } else {
+        let srgb = opts.color_space == ColorSpace::Srgb;
+        img.to_rgb32f()
+            .pixels()
+            .map(|p| p.0.map(|c| if srgb { srgb_to_linear(c.clamp(0.0, 1.0)) } else { c }))
+            .collect()
+    };
     Ok(Texture { name: name.to_string(), width, height, texels, wrap_s: opts.wrap_s, wrap_t: opts.wrap_t, filter: opts.filter })
+}
+
+/// The linear value of each 8-bit code k: the EOTF of k/255 for an sRGB-encoded texture, else the
+/// image crate's float conversion of the code (what `to_rgb32f` gives).
+fn eight_bit_table(color_space: ColorSpace) -> [f32; 256] {
+    let codes = image::RgbImage::from_fn(256, 1, |k, _| image::Rgb([k as u8; 3]));
+    let as_float = image::DynamicImage::ImageRgb8(codes).to_rgb32f();
+    let mut lut = [0.0f32; 256];
+    for (k, p) in as_float.pixels().enumerate() {
+        lut[k] = match color_space {
+            ColorSpace::Srgb => srgb_to_linear(k as f32 / 255.0),
+            ColorSpace::Linear => p.0[0],
+        };
+    }
+    lut
 }
 
 /// The alpha channel of an encoded image as a linear texture with texels [a, a, a] (glTF
@@ -262,7 +275,33 @@ pub fn sample(tex: &Texture, uv: Vec2) -> [f32; 3] {
 
 #[cfg(test)]
 mod tests {
-    use super::floor_split;
+    use super::{decode_texture, floor_split, srgb_to_linear, ColorSpace, TextureOptions};
+
+    /// An 8-bit PNG holding every code in every channel decodes through the table to what the
+    /// float path gives (the image crate's `to_rgb32f`, then for sRGB the EOTF of the code / 255),
+    /// in both colour spaces.
+    #[test]
+    fn eight_bit_table_gives_the_float_path_values() {
+        let img = image::RgbImage::from_fn(256, 3, |x, y| image::Rgb([x as u8, (x as u8).wrapping_add(85 * y as u8), 255 - x as u8]));
+        let mut png = Vec::new();
+        image::DynamicImage::ImageRgb8(img.clone())
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        let float = image::DynamicImage::ImageRgb8(img.clone()).to_rgb32f();
+        for cs in [ColorSpace::Srgb, ColorSpace::Linear] {
+            let t = decode_texture(&png, "codes", std::path::Path::new("codes.png"), TextureOptions { color_space: cs, ..Default::default() }).unwrap();
+            assert_eq!(t.texels.len(), 256 * 3);
+            for ((texel, code), f) in t.texels.iter().zip(img.pixels()).zip(float.pixels()) {
+                for c in 0..3 {
+                    let want = match cs {
+                        ColorSpace::Srgb => srgb_to_linear(code.0[c] as f32 / 255.0),
+                        ColorSpace::Linear => f.0[c],
+                    };
+                    assert_eq!(texel[c].to_bits(), want.to_bits(), "{cs:?} code {}", code.0[c]);
+                }
+            }
+        }
+    }
 
     /// The truncation floor equals `f64::floor` (value bits and integer) across signs, integers,
     /// half-integers, neighbours of integers and the 2^52 switch-over.
