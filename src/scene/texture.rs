@@ -292,12 +292,12 @@ mod tests {
             let t = decode_texture(&png, "codes", std::path::Path::new("codes.png"), TextureOptions { color_space: cs, ..Default::default() }).unwrap();
             assert_eq!(t.texels.len(), 256 * 3);
             for ((texel, code), f) in t.texels.iter().zip(img.pixels()).zip(float.pixels()) {
-                for c in 0..3 {
+                for (c, got) in texel.iter().enumerate() {
                     let want = match cs {
                         ColorSpace::Srgb => srgb_to_linear(code.0[c] as f32 / 255.0),
                         ColorSpace::Linear => f.0[c],
                     };
-                    assert_eq!(texel[c].to_bits(), want.to_bits(), "{cs:?} code {}", code.0[c]);
+                    assert_eq!(got.to_bits(), want.to_bits(), "{cs:?} code {}", code.0[c]);
                 }
             }
         }
