@@ -49,6 +49,21 @@ def self_tests():
     h = [[1, 0, 2], [0, 1, -3], [0, 0, 1]]
     w = zm.warp_bilinear(a, h)
     assert np.allclose(w[0:17, 2:30], a[3:20, 0:28], atol=1e-6)
+    # The Huygens PSF of zemax_huygens_sampling.py, 80 % encircled-energy radius on the Zemax
+    # grid (whole texels, so coarse): with fine sampling a 90 µm blur's is the geometric disk's
+    # (R·√0.8) within 10 %; the 32-pixel box truncates it and 64 x 64 sampling lets its replicas
+    # in (the artefacts of the README's table), each by more than 15 %.
+    import zemax_huygens_sampling as zh
+    def ee80_px(psf):
+        r = psf.shape[0] // 2
+        yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+        rr = np.hypot(xx, yy).ravel()
+        o = np.argsort(rr, kind="stable")
+        return float(rr[o][np.searchsorted(np.cumsum(psf.ravel()[o]), 0.8)])
+    want = 45.0 / (zh.PIXEL_MM * 4e3) * np.sqrt(0.8)
+    fine, cut, replicas = (ee80_px(zh.huygens_psf_grid(90e-3, s, n)) for s, n in ((128, 128), (64, 32), (64, 64)))
+    assert abs(fine / want - 1) < 0.10, (fine, want)
+    assert cut < 0.85 * want and replicas > 1.15 * want, (cut, replicas, want)
     print("zemax_measure self-tests: ok")
 
 

@@ -49,27 +49,7 @@ gw = zm.warp_bilinear(gt, m['frames'][k]['homography']['to_reference_px'])[:, :,
 H, W = gw.shape
 gq = gw[:H//4*4, :W//4*4].reshape(H//4, 4, W//4, 4).mean((1, 3)) / 4.0
 
-def kernel(kind, s):
-    r = int(np.ceil(max(s, 0.5) * (1.5 if kind == 'disk' else 3.5))) + 2
-    y, x = np.mgrid[-r:r+1, -r:r+1].astype(np.float64)
-    if kind == 'disk':
-        # area-weighted disk of diameter s (supersampled 8x)
-        ss = 8; acc = np.zeros_like(x)
-        for i in range(ss):
-            for j in range(ss):
-                dx = x + (i + 0.5) / ss - 0.5; dy = y + (j + 0.5) / ss - 0.5
-                acc += (dx*dx + dy*dy) <= (s/2)**2
-        kk = acc if acc.sum() > 0 else (x == 0) & (y == 0)
-    else:
-        kk = np.exp(-(x*x + y*y) / (2 * max(s, 1e-3)**2))
-    kk = kk.astype(np.float64); return kk / kk.sum()
-
-def conv(a, kk):
-    from numpy.fft import rfft2, irfft2
-    sh = (a.shape[0] + kk.shape[0], a.shape[1] + kk.shape[1])
-    out = irfft2(rfft2(a, sh) * rfft2(kk, sh), sh)
-    r0, r1 = kk.shape[0] // 2, kk.shape[1] // 2
-    return out[r0:r0 + a.shape[0], r1:r1 + a.shape[1]]
+kernel, conv = zm.blur_kernel, zm.fft_convolve
 
 boxes = zm.card_boxes(cam, ours.shape[1], ours.shape[0], pitch)
 grid = {'disk': np.linspace(0.0, 24.0, 97), 'gauss': np.linspace(0.05, 8.0, 80)}

@@ -85,6 +85,32 @@ def _conv1d(a, k, axis):
     return out
 
 
+def blur_kernel(kind, s):
+    """A normalised blur kernel: `disk` of diameter s px (area-weighted, 8x8 supersampled) or
+    `gauss` of sigma s px."""
+    r = int(np.ceil(max(s, 0.5) * (1.5 if kind == 'disk' else 3.5))) + 2
+    y, x = np.mgrid[-r:r+1, -r:r+1].astype(np.float64)
+    if kind == 'disk':
+        # area-weighted disk of diameter s (supersampled 8x)
+        ss = 8; acc = np.zeros_like(x)
+        for i in range(ss):
+            for j in range(ss):
+                dx = x + (i + 0.5) / ss - 0.5; dy = y + (j + 0.5) / ss - 0.5
+                acc += (dx*dx + dy*dy) <= (s/2)**2
+        kk = acc if acc.sum() > 0 else (x == 0) & (y == 0)
+    else:
+        kk = np.exp(-(x*x + y*y) / (2 * max(s, 1e-3)**2))
+    kk = kk.astype(np.float64); return kk / kk.sum()
+
+def fft_convolve(a, kk):
+    """`a` convolved with the odd-sized kernel `kk` (zero padding), same size as `a`."""
+    from numpy.fft import rfft2, irfft2
+    sh = (a.shape[0] + kk.shape[0], a.shape[1] + kk.shape[1])
+    out = irfft2(rfft2(a, sh) * rfft2(kk, sh), sh)
+    r0, r1 = kk.shape[0] // 2, kk.shape[1] // 2
+    return out[r0:r0 + a.shape[0], r1:r1 + a.shape[1]]
+
+
 def abs_log(l, sigma=1.5):
     """|Laplacian of Gaussian| of a 2-D array (kernel truncated at 4σ, sampled Gaussian and its
     second derivative, each normalised: the Gaussian to sum 1, the second derivative to zero sum)."""
