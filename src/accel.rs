@@ -689,6 +689,20 @@ impl Accel {
         self.dispatch::<true>(ray).is_some()
     }
 
+    /// [`intersect`](Self::intersect), always inlined: compiled into the render loop's AVX2 copy
+    /// (crate::render), a tiny scene's test ([`tiny`]) runs there in line instead of behind two
+    /// portable calls (the same answers: the same code).
+    #[inline(always)]
+    pub fn intersect_inline(&self, ray: &Ray) -> Option<Hit> {
+        self.dispatch::<false>(ray)
+    }
+
+    /// [`occluded`](Self::occluded), always inlined (as [`intersect_inline`](Self::intersect_inline)).
+    #[inline(always)]
+    pub fn occluded_inline(&self, ray: &Ray) -> bool {
+        self.dispatch::<true>(ray).is_some()
+    }
+
     #[inline(always)]
     fn dispatch<const ANY: bool>(&self, ray: &Ray) -> Option<Hit> {
         if self.nodes.is_empty() {

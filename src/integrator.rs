@@ -109,7 +109,7 @@ impl<'a> Integrator<'a> {
     #[inline]
     fn occluded(&self, ray: &Ray) -> bool {
         if !self.any_alpha {
-            return self.accel.occluded(ray);
+            return self.accel.occluded_inline(ray);
         }
         self.occluded_alpha(ray)
     }
@@ -306,7 +306,7 @@ impl crate::render::SampleLi for Integrator<'_> {
     #[inline(always)]
     fn trace_first(&self, ray: &crate::camera::CameraRay) -> (Ray, Option<Hit>) {
         let r = crate::pipeline::accel_ray(ray);
-        (r, self.accel.intersect(&r))
+        (r, self.accel.intersect_inline(&r))
     }
     #[inline(always)]
     fn shade(&self, _ray: &crate::camera::CameraRay, first: (Ray, Option<Hit>), sampler: &mut PixelSampler) -> PathSample {

@@ -328,7 +328,7 @@ where
         while s < s1 {
             let n = (s1 - s).min(CAMERA_BATCH);
             let mut rays: [Option<CameraRay>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
-            let mut next_dim = [0u32; CAMERA_BATCH as usize];
+            let mut states = [crate::sampler::SampleState::default(); CAMERA_BATCH as usize];
             for k in 0..n as usize {
                 sampler.start_sample((s + k as u32) as u64);
                 // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
@@ -347,7 +347,7 @@ where
                 } else {
                     camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
                 };
-                next_dim[k] = sampler.dimension();
+                states[k] = sampler.sample_state();
             }
             // The batch's first hits (independent traversals), then the paths in sample order.
             let mut firsts: [Option<F::First>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
@@ -357,8 +357,7 @@ where
             for k in 0..n as usize {
                 match (rays[k], firsts[k]) {
                     (Some(ray), Some(first)) => {
-                        sampler.start_sample((s + k as u32) as u64);
-                        sampler.skip(next_dim[k]);
+                        sampler.resume(states[k]);
                         let mut sample = li.shade(&ray, first, &mut sampler);
                         if let Some(c) = ray.channel {
                             sample.rgb = crate::psf::select_channel(sample.rgb, c);

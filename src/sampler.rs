@@ -437,13 +437,51 @@ impl PixelSampler {
             Err(_) => unreachable!("d0 + 4 <= CACHED_DIMS <= SOBOL_DIMENSIONS"),
         };
         let r = self.rev_sobol_index;
-        let (b0, b1, b2, b3) = ((r & 0xff) as usize, ((r >> 8) & 0xff) as usize, ((r >> 16) & 0xff) as usize, (r >> 24) as usize);
-        let x: [u32; 4] = std::array::from_fn(|k| {
-            let t = &tables[k];
-            laine_karras(t[0][b0] ^ t[1][b1] ^ t[2][b2] ^ t[3][b3], h[k] as u32).reverse_bits()
-        });
-        std::array::from_fn(|k| ((((x[k] as u64) << 21) | (h[k] >> 43)) as i64) as f64 * TWO_POW_M53)
+        let b = [(r & 0xff) as usize, ((r >> 8) & 0xff) as usize, ((r >> 16) & 0xff) as usize, (r >> 24) as usize];
+        // Written out per lane: `std::array::from_fn` here stayed an out-of-line, portable
+        // call from the render loop's AVX2 copy (≈ 114 instructions per sample, callgrind).
+        [
+            sobol_value(&tables[0], b, h[0]),
+            sobol_value(&tables[1], b, h[1]),
+            sobol_value(&tables[2], b, h[2]),
+            sobol_value(&tables[3], b, h[3]),
+        ]
     }
+
+    /// Where this sampler's current sample stands: [`resume`](Self::resume) returns to it
+    /// without re-shuffling the index (the render loop re-seeds each path of a batch at the
+    /// dimension its camera ray stopped at).
+    #[inline(always)]
+    pub fn sample_state(&self) -> SampleState {
+        SampleState { index: self.index, rev_sobol_index: self.rev_sobol_index, sobol_ok: self.sobol_ok, dim: self.dim }
+    }
+
+    /// Back to `state` (taken from this sampler, [`sample_state`](Self::sample_state)): the
+    /// same state as `start_sample(state's index)` followed by `skip(state's dimension)`.
+    #[inline(always)]
+    pub fn resume(&mut self, state: SampleState) {
+        self.index = state.index;
+        self.rev_sobol_index = state.rev_sobol_index;
+        self.sobol_ok = state.sobol_ok;
+        self.dim = state.dim;
+    }
+}
+
+/// A sample's place in a [`PixelSampler`] (index, its shuffled form, dimension).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SampleState {
+    index: u64,
+    rev_sobol_index: u32,
+    sobol_ok: bool,
+    dim: u32,
+}
+
+/// One lane of [`PixelSampler::next_4d`]: the table lookup of the reversed index's bytes `b`,
+/// the scramble with hash `h` and the conversion, as `next_1d` does them.
+#[inline(always)]
+fn sobol_value(t: &[[u32; 256]; 4], b: [usize; 4], h: u64) -> f64 {
+    let x = laine_karras(t[0][b[0]] ^ t[1][b[1]] ^ t[2][b[2]] ^ t[3][b[3]], h as u32).reverse_bits();
+    ((((x as u64) << 21) | (h >> 43)) as i64) as f64 * TWO_POW_M53
 }
 
 #[cfg(test)]
@@ -490,6 +528,30 @@ mod tests {
                             assert_eq!(a.dimension(), b.dimension());
                             assert_eq!(a.next_1d().to_bits(), b.next_1d().to_bits());
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `resume` returns to a saved sample as `start_sample` + `skip` do, after other samples of
+    /// the pixel ran in between (the render loop's batches).
+    #[test]
+    fn resume_equals_start_sample_and_skip() {
+        for kind in [SamplerKind::Sobol, SamplerKind::Independent] {
+            for index in [0u64, 3, 1000, 1 << 33] {
+                for dims in [0u32, 4, 6, 17] {
+                    let mut a = PixelSampler::new(kind, 77, 0, 5);
+                    a.start_sample(index);
+                    a.skip(dims);
+                    let saved = a.sample_state();
+                    a.start_sample(index + 1);
+                    a.next_4d();
+                    a.resume(saved);
+                    let mut b = PixelSampler::new(kind, 77, index, 5);
+                    b.skip(dims);
+                    for _ in 0..12 {
+                        assert_eq!(a.next_1d().to_bits(), b.next_1d().to_bits(), "{kind:?} index {index} dims {dims}");
                     }
                 }
             }

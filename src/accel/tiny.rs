@@ -81,6 +81,8 @@ impl TinyTris {
     /// The CPU must have AVX2 (the caller checked, as for the tree walk's AVX2 node test).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
+    // Inlined where the caller has AVX2 too (the render loop's copy, `Accel::intersect_inline`).
+    #[inline]
     pub(super) unsafe fn query<const ANY: bool>(&self, o: Vec3A, d: Vec3A, tmin: f32, tmax: f32) -> Answer {
         let mut best: Option<(f32, u32, f32, f32)> = None;
         let mut tie = false;
