@@ -198,7 +198,7 @@ where
                     // SAFETY: `avx2` is true only when the CPU reports every feature it enables.
                     #[cfg(target_arch = "x86_64")]
                     true => unsafe { render_row_avx2(&rows, pixels) },
-                    _ => render_row(&rows, pixels),
+                    _ => render_row::<false, _, _>(&rows, pixels),
                 };
                 vignetted.fetch_add(vig, Ordering::Relaxed);
                 bar.inc((s1 - s0) as u64);
@@ -296,12 +296,13 @@ where
     F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
-    render_row(job, pixels)
+    render_row::<true, F, P>(job, pixels)
 }
 
 /// Samples s0..s1 of every pixel of one row (see the module docs); returns the vignetted count.
+/// `AVX2`: compiled into [`render_row_avx2`] (the lane-wise parts then use AVX2 lanes).
 #[inline(always)]
-fn render_row<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
+fn render_row<const AVX2: bool, F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
     F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
@@ -332,7 +333,12 @@ where
             for k in 0..n as usize {
                 sampler.start_sample((s + k as u32) as u64);
                 // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
-                let [jx, jy, pu, pv] = sampler.next_4d();
+                let [jx, jy, pu, pv] = match AVX2 {
+                    // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                    #[cfg(target_arch = "x86_64")]
+                    true => unsafe { sampler.next_4d_avx2() },
+                    _ => sampler.next_4d(),
+                };
                 // Diffraction takes two more camera dimensions (crate::psf).
                 rays[k] = if camera.samples_psf() {
                     let (psf, (pu, pv)) = match depth {

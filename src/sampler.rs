@@ -168,14 +168,162 @@ pub fn sobol_u32(index: u32, dim: usize) -> u32 {
 
 /// Laine–Karras style permutation (Burley 2020, Listing 1 constants): each output bit depends on
 /// the input bits at or below it and the seed; bijective.
-#[inline]
-fn laine_karras(mut x: u32, seed: u32) -> u32 {
-    x = x.wrapping_add(seed);
-    x ^= x.wrapping_mul(0x6c50_b47c);
-    x ^= x.wrapping_mul(0xb82f_1e52);
-    x ^= x.wrapping_mul(0xc7af_e638);
-    x ^= x.wrapping_mul(0x8d22_f6e6);
-    x
+/// One body for a single `u32` and for [`U32Lanes`] of several (`next_4d`).
+#[inline(always)]
+fn laine_karras<L: U32Lanes>(x: L, seed: L) -> L {
+    let mut x = x.wrapping_add(seed);
+    x = x.xor(x.wrapping_mul(L::splat(0x6c50_b47c)));
+    x = x.xor(x.wrapping_mul(L::splat(0xb82f_1e52)));
+    x = x.xor(x.wrapping_mul(L::splat(0xc7af_e638)));
+    x.xor(x.wrapping_mul(L::splat(0x8d22_f6e6)))
+}
+
+/// The integer operations of the scramble on one `u32` or on lanes of them: wrapping (mod 2^32)
+/// arithmetic, so any lane width gives the scalar bits.
+trait U32Lanes: Copy {
+    fn splat(x: u32) -> Self;
+    fn xor(self, b: Self) -> Self;
+    fn wrapping_add(self, b: Self) -> Self;
+    fn wrapping_mul(self, b: Self) -> Self;
+    fn reverse_bits(self) -> Self;
+}
+
+impl U32Lanes for u32 {
+    #[inline(always)]
+    fn splat(x: u32) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn xor(self, b: Self) -> Self {
+        self ^ b
+    }
+    #[inline(always)]
+    fn wrapping_add(self, b: Self) -> Self {
+        u32::wrapping_add(self, b)
+    }
+    #[inline(always)]
+    fn wrapping_mul(self, b: Self) -> Self {
+        u32::wrapping_mul(self, b)
+    }
+    #[inline(always)]
+    fn reverse_bits(self) -> Self {
+        u32::reverse_bits(self)
+    }
+}
+
+/// Four lanes of [`next_4d`](PixelSampler::next_4d): loaded from a row of the interleaved
+/// table, and turned into the values (`next_1d`'s conversion).
+trait U32x4: U32Lanes {
+    fn load(x: &[u32; 4]) -> Self;
+    /// `((x << 21) | low) · 2^-53` per lane (`low < 2^21`).
+    fn unit_f64(self, low: [u64; 4]) -> [f64; 4];
+}
+
+/// The portable lanes: plain arrays, the scalar operations per lane.
+impl U32Lanes for [u32; 4] {
+    #[inline(always)]
+    fn splat(x: u32) -> Self {
+        [x; 4]
+    }
+    #[inline(always)]
+    fn xor(self, b: Self) -> Self {
+        [self[0] ^ b[0], self[1] ^ b[1], self[2] ^ b[2], self[3] ^ b[3]]
+    }
+    #[inline(always)]
+    fn wrapping_add(self, b: Self) -> Self {
+        [self[0].wrapping_add(b[0]), self[1].wrapping_add(b[1]), self[2].wrapping_add(b[2]), self[3].wrapping_add(b[3])]
+    }
+    #[inline(always)]
+    fn wrapping_mul(self, b: Self) -> Self {
+        [self[0].wrapping_mul(b[0]), self[1].wrapping_mul(b[1]), self[2].wrapping_mul(b[2]), self[3].wrapping_mul(b[3])]
+    }
+    #[inline(always)]
+    fn reverse_bits(self) -> Self {
+        [self[0].reverse_bits(), self[1].reverse_bits(), self[2].reverse_bits(), self[3].reverse_bits()]
+    }
+}
+
+impl U32x4 for [u32; 4] {
+    #[inline(always)]
+    fn load(x: &[u32; 4]) -> Self {
+        *x
+    }
+    #[inline(always)]
+    fn unit_f64(self, low: [u64; 4]) -> [f64; 4] {
+        let f = |x: u32, low: u64| ((((x as u64) << 21) | low) as i64) as f64 * TWO_POW_M53;
+        [f(self[0], low[0]), f(self[1], low[1]), f(self[2], low[2]), f(self[3], low[3])]
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{U32Lanes, U32x4, TWO_POW_M53};
+    use std::arch::x86_64::*;
+
+    /// Four SSE lanes, only for callers compiled with `avx2` (which implies the SSSE3 byte
+    /// shuffle and SSE4.1 multiply used here): `PixelSampler::next_4d_avx2`.
+    #[derive(Clone, Copy)]
+    pub(super) struct Sse4u(__m128i);
+
+    // SAFETY (every block): reached only from functions compiled with `avx2`, called after the
+    // CPU reported it.
+    impl U32Lanes for Sse4u {
+        #[inline(always)]
+        fn splat(x: u32) -> Self {
+            Sse4u(unsafe { _mm_set1_epi32(x as i32) })
+        }
+        #[inline(always)]
+        fn xor(self, b: Self) -> Self {
+            Sse4u(unsafe { _mm_xor_si128(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn wrapping_add(self, b: Self) -> Self {
+            Sse4u(unsafe { _mm_add_epi32(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn wrapping_mul(self, b: Self) -> Self {
+            // The low 32 bits of each product: the wrapping multiply.
+            Sse4u(unsafe { _mm_mullo_epi32(self.0, b.0) })
+        }
+        #[inline(always)]
+        fn reverse_bits(self) -> Self {
+            unsafe {
+                // Bytes reversed within each lane, then the bits of every byte by nibble tables.
+                let bytes = _mm_shuffle_epi8(self.0, _mm_setr_epi8(3, 2, 1, 0, 7, 6, 5, 4, 11, 10, 9, 8, 15, 14, 13, 12));
+                let nib = _mm_set1_epi8(0x0f);
+                let lo = _mm_and_si128(bytes, nib);
+                let hi = _mm_and_si128(_mm_srli_epi16::<4>(bytes), nib);
+                // rev4(n) << 4 and rev4(n) for n = 0..15.
+                let rev_hi = _mm_setr_epi8(0x00, 0x80u8 as i8, 0x40, 0xc0u8 as i8, 0x20, 0xa0u8 as i8, 0x60, 0xe0u8 as i8, 0x10, 0x90u8 as i8, 0x50, 0xd0u8 as i8, 0x30, 0xb0u8 as i8, 0x70, 0xf0u8 as i8);
+                let rev_lo = _mm_setr_epi8(0x0, 0x8, 0x4, 0xc, 0x2, 0xa, 0x6, 0xe, 0x1, 0x9, 0x5, 0xd, 0x3, 0xb, 0x7, 0xf);
+                Sse4u(_mm_or_si128(_mm_shuffle_epi8(rev_hi, lo), _mm_shuffle_epi8(rev_lo, hi)))
+            }
+        }
+    }
+
+    impl U32x4 for Sse4u {
+        #[inline(always)]
+        fn load(x: &[u32; 4]) -> Self {
+            // SAFETY: reads the 16 bytes of `x`.
+            Sse4u(unsafe { _mm_loadu_si128(x.as_ptr() as *const __m128i) })
+        }
+        #[inline(always)]
+        fn unit_f64(self, low: [u64; 4]) -> [f64; 4] {
+            unsafe {
+                // x and low are exact as 2^52 + n (n < 2^32); x · 2^21 + low < 2^53 is an exact
+                // integer and × 2^-53 exact, so the value is the scalar conversion's bit for bit.
+                let magic = _mm256_set1_epi64x(0x4330_0000_0000_0000);
+                let two52 = _mm256_set1_pd(4_503_599_627_370_496.0);
+                let x = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_or_si256(_mm256_cvtepu32_epi64(self.0), magic)), two52);
+                let l = _mm256_loadu_si256(low.as_ptr() as *const __m256i);
+                let l = _mm256_sub_pd(_mm256_castsi256_pd(_mm256_or_si256(l, magic)), two52);
+                let v = _mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(x, _mm256_set1_pd((1u64 << 21) as f64)), l), _mm256_set1_pd(TWO_POW_M53));
+                let mut out = [0.0; 4];
+                _mm256_storeu_pd(out.as_mut_ptr(), v);
+                out
+            }
+        }
+    }
 }
 
 /// Nested uniform (Owen) scramble in base 2 of a 32-bit fraction: bit b of the result is bit b
@@ -218,6 +366,9 @@ const TWO_POW_M21: f64 = 1.0 / (1u64 << 21) as f64;
 /// produces the reversed index first). The values are exactly those of [`sobol_u32`] (reversed).
 struct SobolTables {
     t: Box<[[[u32; 256]; 4]; SOBOL_DIMENSIONS]>,
+    /// Dimensions 0–3 (the camera's) interleaved: `t4[k][b][d] = t[d][k][b]`, so that
+    /// [`PixelSampler::next_4d`] loads the four dimensions' entries of a byte as one row.
+    t4: Box<[[[u32; 4]; 256]; 4]>,
 }
 
 fn sobol_tables() -> &'static SobolTables {
@@ -246,7 +397,13 @@ fn sobol_tables() -> &'static SobolTables {
             Ok(b) => b,
             Err(_) => unreachable!("DIRECTIONS has SOBOL_DIMENSIONS rows"),
         };
-        SobolTables { t }
+        let mut t4 = Box::new([[[0u32; 4]; 256]; 4]);
+        for (k, rows) in t4.iter_mut().enumerate() {
+            for (b, row) in rows.iter_mut().enumerate() {
+                *row = std::array::from_fn(|d| t[d][k][b]);
+            }
+        }
+        SobolTables { t, t4 }
     })
 }
 
@@ -419,6 +576,23 @@ impl PixelSampler {
     /// Sobol' table path (index ≥ 2^32, dimensions beyond the cached ones, independent sampling).
     #[inline(always)]
     pub fn next_4d(&mut self) -> [f64; 4] {
+        self.next_4d_with::<[u32; 4]>()
+    }
+
+    /// [`next_4d`](Self::next_4d) in SSE lanes (the same values: integer operations), for the
+    /// render loop's AVX2 copy (inlined there).
+    ///
+    /// # Safety
+    /// The CPU must support avx2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub unsafe fn next_4d_avx2(&mut self) -> [f64; 4] {
+        self.next_4d_with::<x86::Sse4u>()
+    }
+
+    #[inline(always)]
+    fn next_4d_with<L: U32x4>(&mut self) -> [f64; 4] {
         let d0 = self.dim as usize;
         if self.kind != SamplerKind::Sobol || !self.sobol_ok || d0 + 4 > CACHED_DIMS {
             return [self.next_1d(), self.next_1d(), self.next_1d(), self.next_1d()];
@@ -432,12 +606,19 @@ impl PixelSampler {
             self.cached |= mask;
         }
         let h: [u64; 4] = [self.dim_hash[d0], self.dim_hash[d0 + 1], self.dim_hash[d0 + 2], self.dim_hash[d0 + 3]];
+        let r = self.rev_sobol_index;
+        let b = [(r & 0xff) as usize, ((r >> 8) & 0xff) as usize, ((r >> 16) & 0xff) as usize, (r >> 24) as usize];
+        if d0 == 0 {
+            // The camera's dimensions: one interleaved row per index byte, the four lanes at once.
+            let t = &self.tables.t4;
+            let x = L::load(&t[0][b[0]]).xor(L::load(&t[1][b[1]])).xor(L::load(&t[2][b[2]])).xor(L::load(&t[3][b[3]]));
+            let seed = L::load(&[h[0] as u32, h[1] as u32, h[2] as u32, h[3] as u32]);
+            return laine_karras(x, seed).reverse_bits().unit_f64([h[0] >> 43, h[1] >> 43, h[2] >> 43, h[3] >> 43]);
+        }
         let tables: &[[[u32; 256]; 4]; 4] = match self.tables.t[d0..d0 + 4].try_into() {
             Ok(t) => t,
             Err(_) => unreachable!("d0 + 4 <= CACHED_DIMS <= SOBOL_DIMENSIONS"),
         };
-        let r = self.rev_sobol_index;
-        let b = [(r & 0xff) as usize, ((r >> 8) & 0xff) as usize, ((r >> 16) & 0xff) as usize, (r >> 24) as usize];
         // Written out per lane: `std::array::from_fn` here stayed an out-of-line, portable
         // call from the render loop's AVX2 copy (≈ 114 instructions per sample, callgrind).
         [
@@ -522,8 +703,17 @@ mod tests {
                             b.start_sample(index);
                             a.skip(start);
                             b.skip(start);
+                            let mut c = a.clone();
                             let four = a.next_4d();
                             let one = [b.next_1d(), b.next_1d(), b.next_1d(), b.next_1d()];
+                            #[cfg(target_arch = "x86_64")]
+                            if std::is_x86_feature_detected!("avx2") {
+                                // SAFETY: the CPU has avx2 (checked).
+                                let lanes = unsafe { c.next_4d_avx2() };
+                                assert_eq!(lanes.map(f64::to_bits), one.map(f64::to_bits), "SSE lanes: {kind:?} pixel {pixel} index {index} dim {start}");
+                                assert_eq!(c.dimension(), b.dimension());
+                            }
+                            let _ = &mut c;
                             assert_eq!(four.map(f64::to_bits), one.map(f64::to_bits), "{kind:?} pixel {pixel} index {index} dim {start} round {round}");
                             assert_eq!(a.dimension(), b.dimension());
                             assert_eq!(a.next_1d().to_bits(), b.next_1d().to_bits());
@@ -531,6 +721,38 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// The SSE lanes' integer operations and conversion equal the scalar ones on edge and
+    /// pseudo-random words (the table path above reaches few of them).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn sse_lanes_equal_scalar_operations() {
+        if !std::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        #[target_feature(enable = "avx2")]
+        unsafe fn check(x: [u32; 4], y: [u32; 4], low: [u64; 4]) {
+            let (a, b) = (x86::Sse4u::load(&x), x86::Sse4u::load(&y));
+            let out = |l: x86::Sse4u| l.unit_f64([0; 4]).map(|f| (f / TWO_POW_M53) as u64 >> 21);
+            assert_eq!(out(a.reverse_bits()), x.reverse_bits().map(|v| v as u64));
+            assert_eq!(out(a.wrapping_mul(b)), x.wrapping_mul(y).map(|v| v as u64));
+            assert_eq!(out(laine_karras(a, b)), laine_karras(x, y).map(|v| v as u64));
+            assert_eq!(a.unit_f64(low).map(f64::to_bits), x.unit_f64(low).map(f64::to_bits));
+        }
+        let mut z = 0x1234_5678_9abc_def0u64;
+        let mut next = || {
+            z = mix64(z.wrapping_add(0x9e37_79b9_7f4a_7c15));
+            z
+        };
+        let edges = [0u32, 1, 0x8000_0000, u32::MAX, 0x0f0f_0f0f, 0xdead_beef];
+        for i in 0..2000 {
+            let x: [u32; 4] = std::array::from_fn(|k| if i < 6 { edges[(i + k) % 6] } else { next() as u32 });
+            let y: [u32; 4] = std::array::from_fn(|_| next() as u32);
+            let low: [u64; 4] = std::array::from_fn(|k| if i < 6 && k == 0 { (1 << 21) - 1 } else { next() >> 43 });
+            // SAFETY: the CPU has avx2 (checked above).
+            unsafe { check(x, y, low) };
         }
     }
 
