@@ -23,6 +23,7 @@
 //! same pixels (e.g. two seeds) combine with Chan et al.'s pairwise formula
 //! ([`PixelAccum::merge`]), applied in a fixed order.
 
+use crate::camera::lanes::F64x4;
 use crate::error::{Error, Result};
 use crate::raster::Image;
 use glam::Vec3;
@@ -71,6 +72,13 @@ impl PixelAccum {
     // cost ~64 instructions per sample (callgrind); same operations in the same order.
     #[inline(always)]
     pub fn add_value(&mut self, rgb: [f64; 3]) {
+        self.add_value_with::<[f64; 4]>(rgb)
+    }
+
+    /// [`add_value`](Self::add_value) with the four channels' Welford updates in lanes `L`
+    /// (the same operations per channel, so the same bits).
+    #[inline(always)]
+    fn add_value_with<L: F64x4>(&mut self, rgb: [f64; 3]) {
         let ok = rgb[0].is_finite() && rgb[1].is_finite() && rgb[2].is_finite();
         let v = if ok { rgb } else { [0.0; 3] };
         if !ok {
@@ -79,25 +87,49 @@ impl PixelAccum {
         let y = crate::color::luminance_f64(v);
         self.n += 1;
         let inv_n = 1.0 / self.n as f64;
-        self.welford(0, v[0], inv_n);
-        self.welford(1, v[1], inv_n);
-        self.welford(2, v[2], inv_n);
-        self.welford(3, y, inv_n);
-    }
-
-    /// Welford's update of channel `c` with value `x` (1/n given).
-    #[inline(always)]
-    fn welford(&mut self, c: usize, x: f64, inv_n: f64) {
-        let delta = x - self.mean[c];
-        self.mean[c] += delta * inv_n;
-        self.m2[c] += delta * (x - self.mean[c]);
+        // Welford per channel: δ = x − mean; mean += δ / n; m2 += δ (x − mean).
+        let x = L::from_array([v[0], v[1], v[2], y]);
+        let mean = L::from_array(self.mean);
+        let delta = x.sub(mean);
+        let mean = mean.add(delta.mul(L::splat(inv_n)));
+        self.m2 = L::from_array(self.m2).add(delta.mul(x.sub(mean))).to_array();
+        self.mean = mean.to_array();
     }
 
     /// Add one camera sample: `weight × sample.rgb`, and its first hit to the aux layers.
     #[inline(always)]
     pub fn add_sample(&mut self, weight: f64, sample: &PathSample) {
+        self.add_sample_with::<[f64; 4]>(weight, sample)
+    }
+
+    /// [`add_sample`](Self::add_sample) in AVX lanes (the render loop's AVX2 copy; the same bits).
+    ///
+    /// # Safety
+    /// The CPU must support avx2; call it from code compiled with `avx2` (`render_row_avx2`).
+    #[cfg(target_arch = "x86_64")]
+    // Always inlined, without a target feature of its own (which Rust would not let it force
+    // inline): its intrinsics become single instructions inside the AVX2 caller.
+    #[inline(always)]
+    pub unsafe fn add_sample_avx2(&mut self, weight: f64, sample: &PathSample) {
+        self.add_sample_with::<crate::camera::lanes::Avx4>(weight, sample)
+    }
+
+    /// [`add_vignetted`](Self::add_vignetted) in AVX lanes.
+    ///
+    /// # Safety
+    /// The CPU must support avx2; call it from code compiled with `avx2` (`render_row_avx2`).
+    #[cfg(target_arch = "x86_64")]
+    // Always inlined, without a target feature of its own (which Rust would not let it force
+    // inline): its intrinsics become single instructions inside the AVX2 caller.
+    #[inline(always)]
+    pub unsafe fn add_vignetted_avx2(&mut self) {
+        self.add_value_with::<crate::camera::lanes::Avx4>([0.0; 3]);
+    }
+
+    #[inline(always)]
+    fn add_sample_with<L: F64x4>(&mut self, weight: f64, sample: &PathSample) {
         let rgb = sample.rgb.map(|c| weight * c as f64);
-        self.add_value(rgb);
+        self.add_value_with::<L>(rgb);
         let p = sample.position;
         let nrm = sample.normal;
         let hit = sample.depth_mm.is_finite() && p.is_finite() && nrm.is_finite();

@@ -330,7 +330,32 @@ where
             let n = (s1 - s).min(CAMERA_BATCH);
             let mut rays: [Option<CameraRay>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
             let mut states = [crate::sampler::SampleState::default(); CAMERA_BATCH as usize];
+            if n == CAMERA_BATCH && !camera.samples_psf() {
+                // A full batch without the PSF dimensions: the four camera rays lane-wise
+                // (`PupilCamera::generate_rays_4`, each lane the bits of `generate_ray`).
+                let (mut cols, mut rows, mut pus, mut pvs) = ([0.0; 4], [0.0; 4], [0.0; 4], [0.0; 4]);
+                for k in 0..CAMERA_BATCH as usize {
+                    sampler.start_sample((s + k as u32) as u64);
+                    let [jx, jy, pu, pv] = match AVX2 {
+                        // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                        #[cfg(target_arch = "x86_64")]
+                        true => unsafe { sampler.next_4d_avx2() },
+                        _ => sampler.next_4d(),
+                    };
+                    (cols[k], rows[k], pus[k], pvs[k]) = (col as f64 + jx, row as f64 + jy, pu, pv);
+                    states[k] = sampler.sample_state();
+                }
+                rays = match AVX2 {
+                    // SAFETY: as above.
+                    #[cfg(target_arch = "x86_64")]
+                    true => unsafe { camera.generate_rays_4_avx2(cols, rows, pus, pvs) },
+                    _ => camera.generate_rays_4(cols, rows, pus, pvs),
+                };
+            }
             for k in 0..n as usize {
+                if n == CAMERA_BATCH && !camera.samples_psf() {
+                    break;
+                }
                 sampler.start_sample((s + k as u32) as u64);
                 // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
                 let [jx, jy, pu, pv] = match AVX2 {
@@ -368,10 +393,20 @@ where
                         if let Some(c) = ray.channel {
                             sample.rgb = crate::psf::select_channel(sample.rgb, c);
                         }
-                        px.add_sample(ray.weight, &sample);
+                        match AVX2 {
+                            // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                            #[cfg(target_arch = "x86_64")]
+                            true => unsafe { px.add_sample_avx2(ray.weight, &sample) },
+                            _ => px.add_sample(ray.weight, &sample),
+                        }
                     }
                     _ => {
-                        px.add_vignetted();
+                        match AVX2 {
+                            // SAFETY: as above.
+                            #[cfg(target_arch = "x86_64")]
+                            true => unsafe { px.add_vignetted_avx2() },
+                            _ => px.add_vignetted(),
+                        }
                         vig += 1;
                     }
                 }

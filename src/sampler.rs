@@ -583,10 +583,11 @@ impl PixelSampler {
     /// render loop's AVX2 copy (inlined there).
     ///
     /// # Safety
-    /// The CPU must support avx2.
+    /// The CPU must support avx2; call it from code compiled with `avx2` (`render_row_avx2`).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[inline]
+    // Always inlined, without a target feature of its own (which Rust would not let it force
+    // inline): its intrinsics become single instructions inside the AVX2 caller.
+    #[inline(always)]
     pub unsafe fn next_4d_avx2(&mut self) -> [f64; 4] {
         self.next_4d_with::<x86::Sse4u>()
     }
@@ -600,10 +601,7 @@ impl PixelSampler {
         self.dim += 4;
         let mask = 0xf_u32 << d0;
         if self.cached & mask != mask {
-            for d in d0..d0 + 4 {
-                self.dim_hash[d] = dimension_hash(self.pixel_hash, d as u32);
-            }
-            self.cached |= mask;
+            self.cache_hashes(d0, mask);
         }
         let h: [u64; 4] = [self.dim_hash[d0], self.dim_hash[d0 + 1], self.dim_hash[d0 + 2], self.dim_hash[d0 + 3]];
         let r = self.rev_sobol_index;
@@ -627,6 +625,17 @@ impl PixelSampler {
             sobol_value(&tables[2], b, h[2]),
             sobol_value(&tables[3], b, h[3]),
         ]
+    }
+
+    /// Fills the scramble hashes of dimensions d0..d0 + 4 (`mask` their bits): once per pixel,
+    /// so out of line (the lane path of `next_4d` then inlines into the render loop).
+    #[cold]
+    #[inline(never)]
+    fn cache_hashes(&mut self, d0: usize, mask: u32) {
+        for d in d0..d0 + 4 {
+            self.dim_hash[d] = dimension_hash(self.pixel_hash, d as u32);
+        }
+        self.cached |= mask;
     }
 
     /// Where this sampler's current sample stands: [`resume`](Self::resume) returns to it

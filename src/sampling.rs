@@ -14,6 +14,7 @@
 //! glTF renders stay byte-identical across the issue-10 refactor; switching it to
 //! [`cosine_hemisphere_local`] changes those images' bits (not their expectation).
 
+use crate::camera::lanes::F64Lanes;
 use glam::Vec3;
 use std::f32::consts::PI;
 
@@ -22,8 +23,10 @@ use std::f32::consts::PI;
 /// below half an ulp of the results. Evaluated in powers x², x⁴, x⁸ (Estrin's scheme) for a
 /// short dependency chain; libm's sincos was a sizeable part of the per-ray camera cost.
 /// (Plain multiply-add: `mul_add` without a guaranteed FMA unit is a libm call.)
-#[inline]
-pub(crate) fn sin_cos_quarter(x: f64) -> (f64, f64) {
+/// Generic over [`F64Lanes`]: the camera's batch of four evaluates it lane-wise (the same
+/// operations per lane, so the scalar bits).
+#[inline(always)]
+pub(crate) fn sin_cos_quarter<L: F64Lanes>(x: L) -> (L, L) {
     // 1/n! with alternating signs.
     const S1: f64 = -1.0 / 6.0;
     const S2: f64 = 1.0 / 120.0;
@@ -40,12 +43,17 @@ pub(crate) fn sin_cos_quarter(x: f64) -> (f64, f64) {
     const C6: f64 = 1.0 / 479_001_600.0;
     const C7: f64 = -1.0 / 87_178_291_200.0;
     const C8: f64 = 1.0 / 20_922_789_888_000.0;
-    let x2 = x * x;
-    let x4 = x2 * x2;
-    let x8 = x4 * x4;
-    let s = (1.0 + S1 * x2) + x4 * (S2 + S3 * x2) + x8 * ((S4 + S5 * x2) + x4 * (S6 + S7 * x2));
-    let c = (1.0 + C1 * x2) + x4 * (C2 + C3 * x2) + x8 * ((C4 + C5 * x2) + x4 * (C6 + C7 * x2) + x8 * C8);
-    (s * x, c)
+    let k = L::splat;
+    let x2 = x.mul(x);
+    let x4 = x2.mul(x2);
+    let x8 = x4.mul(x4);
+    // p(a, b) = a + b·x²; the scalar form was
+    // s = (1 + S1 x²) + x⁴ (S2 + S3 x²) + x⁸ ((S4 + S5 x²) + x⁴ (S6 + S7 x²)),
+    // c = (1 + C1 x²) + x⁴ (C2 + C3 x²) + x⁸ ((C4 + C5 x²) + x⁴ (C6 + C7 x²) + x⁸ C8), left to right.
+    let p = |a: f64, b: f64| k(a).add(k(b).mul(x2));
+    let s = p(1.0, S1).add(x4.mul(p(S2, S3))).add(x8.mul(p(S4, S5).add(x4.mul(p(S6, S7)))));
+    let c = p(1.0, C1).add(x4.mul(p(C2, C3))).add(x8.mul(p(C4, C5).add(x4.mul(p(C6, C7))).add(x8.mul(k(C8)))));
+    (s.mul(x), c)
 }
 
 /// (sin x, cos x) for |x| ≤ π/4 in f32 by Taylor polynomials through x⁹ and x¹⁰: the first
@@ -63,21 +71,22 @@ pub(crate) fn sin_cos_quarter_f32(x: f32) -> (f32, f32) {
 /// pupil samples stay stratified), with the angle reduced to |x| ≤ π/4 where
 /// [`sin_cos_quarter`] is exact to f64 rounding.
 // Always inlined: the wave-optics camera calls it too, where the compiler had left it a call.
+///
+/// Generic over [`F64Lanes`] (one `f64`, or the camera's batch of four lanes): the branches are
+/// selections, each lane getting the operations the scalar branch it takes would do.
 #[inline(always)]
-pub fn concentric_disk(u: f64, v: f64) -> (f64, f64) {
-    let a = 2.0 * u - 1.0;
-    let b = 2.0 * v - 1.0;
-    if a == 0.0 && b == 0.0 {
-        return (0.0, 0.0);
-    }
-    if a.abs() > b.abs() {
-        let (s, c) = sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (b / a));
-        (a * c, a * s)
-    } else {
-        // cos(π/2 − x) = sin x, sin(π/2 − x) = cos x.
-        let (s, c) = sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (a / b));
-        (b * s, b * c)
-    }
+pub fn concentric_disk<L: F64Lanes>(u: L, v: L) -> (L, L) {
+    let k = L::splat;
+    let a = k(2.0).mul(u).sub(k(1.0));
+    let b = k(2.0).mul(v).sub(k(1.0));
+    let centre = L::and(a.eq(k(0.0)), b.eq(k(0.0)));
+    // |a| > |b|: angle (π/4)(b/a), point (a cos, a sin); else (π/4)(a/b) and, as
+    // cos(π/2 − x) = sin x, sin(π/2 − x) = cos x, the point (b sin, b cos).
+    let wide = a.abs().gt(b.abs());
+    let (s, c) = sin_cos_quarter(k(std::f64::consts::FRAC_PI_4).mul(L::select(wide, b, a).div(L::select(wide, a, b))));
+    let x = L::select(wide, a.mul(c), b.mul(s));
+    let y = L::select(wide, a.mul(s), b.mul(c));
+    (L::select(centre, k(0.0), x), L::select(centre, k(0.0), y))
 }
 
 /// The concentric map in f32 (shading), same construction as [`concentric_disk`].

@@ -27,6 +27,8 @@
 
 pub mod traced;
 
+pub mod lanes;
+
 pub mod desc;
 pub use desc::{build_camera, CameraDesc, Pivot, PoseDesc};
 
@@ -37,6 +39,7 @@ use crate::psf::{OpticsDesc, WaveOptics};
 use crate::sampling::concentric_disk;
 use crate::sensor_grid::SensorGrid;
 use glam::{DMat4, DVec3, DVec4};
+use lanes::{F64Lanes, F64x4};
 
 /// How a camera ray is weighted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -516,20 +519,71 @@ impl PupilCamera {
         if let Some(t) = &self.traced {
             return t.generate_ray(col, row, pupil_u, pupil_v);
         }
+        let (e, d, weight, ok) = self.fast_ray::<f64>(col, row, pupil_u, pupil_v);
+        ok.then(|| CameraRay { origin: DVec3::from_array(e), direction: DVec3::from_array(d), weight, channel: None })
+    }
+
+    /// [`generate_ray`](Self::generate_ray) for four samples (the render loop's batch): with the
+    /// geometric camera the four rays are computed lane-wise, each lane's bits those of
+    /// `generate_ray` (one generic body, [`lanes`]); otherwise one `generate_ray` per lane.
+    #[inline(always)]
+    pub fn generate_rays_4(&self, col: [f64; 4], row: [f64; 4], pupil_u: [f64; 4], pupil_v: [f64; 4]) -> [Option<CameraRay>; 4] {
+        self.rays_4_with::<[f64; 4]>(col, row, pupil_u, pupil_v)
+    }
+
+    /// [`generate_rays_4`](Self::generate_rays_4) in AVX lanes, for the render loop's AVX2
+    /// copy (inlined there).
+    ///
+    /// # Safety
+    /// The CPU must support avx2; call it from code compiled with `avx2` (`render_row_avx2`).
+    #[cfg(target_arch = "x86_64")]
+    // Always inlined, without a target feature of its own (which Rust would not let it force
+    // inline): its intrinsics become single instructions inside the AVX2 caller.
+    #[inline(always)]
+    pub unsafe fn generate_rays_4_avx2(&self, col: [f64; 4], row: [f64; 4], pupil_u: [f64; 4], pupil_v: [f64; 4]) -> [Option<CameraRay>; 4] {
+        self.rays_4_with::<lanes::Avx4>(col, row, pupil_u, pupil_v)
+    }
+
+    #[inline(always)]
+    fn rays_4_with<L: F64x4>(&self, col: [f64; 4], row: [f64; 4], pupil_u: [f64; 4], pupil_v: [f64; 4]) -> [Option<CameraRay>; 4] {
+        if self.wave.is_some() || self.traced.is_some() {
+            return std::array::from_fn(|i| self.generate_ray(col[i], row[i], pupil_u[i], pupil_v[i]));
+        }
+        let (e, d, w, ok) = self.fast_ray(L::from_array(col), L::from_array(row), L::from_array(pupil_u), L::from_array(pupil_v));
+        let bits = L::mask_bits(ok);
+        let (e, d, w) = (e.map(L::to_array), d.map(L::to_array), w.to_array());
+        std::array::from_fn(|i| {
+            (bits >> i & 1 != 0).then(|| CameraRay {
+                origin: DVec3::new(e[0][i], e[1][i], e[2][i]),
+                direction: DVec3::new(d[0][i], d[1][i], d[2][i]),
+                weight: w[i],
+                channel: None,
+            })
+        })
+    }
+
+    /// The geometric camera's ray (the fast maps, `FastMaps`) in lanes: origin e, unit
+    /// direction, weight and the lanes that have a ray (leaving the lens into the scene, with a
+    /// finite weight, direction and origin). One `f64` lane is [`generate_ray`](Self::generate_ray).
+    #[inline(always)]
+    fn fast_ray<L: F64Lanes>(&self, col: L, row: L, pupil_u: L, pupil_v: L) -> ([L; 3], [L; 3], L, L::Mask) {
         let f = &self.fast;
         let (dx, dy) = concentric_disk(pupil_u, pupil_v);
-        let x = f.x0 + f.x_col * col + f.x_row * row;
-        let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
-        let d = line_into_scene(x, e, f.axis_world)?;
-        let weight = match self.radiometry {
-            Radiometry::Radiance => 1.0,
+        let x = affine(f.x0.to_array(), f.x_col.to_array(), f.x_row.to_array(), col, row);
+        let e = affine(f.e0.to_array(), f.e_dx.to_array(), f.e_dy.to_array(), dx, dy);
+        let (d, ok_line) = line_into_scene_lanes(x, e, f.axis_world);
+        let (weight, ok_weight) = match self.radiometry {
+            Radiometry::Radiance => (L::splat(1.0), ok_line),
             Radiometry::Irradiance => {
-                let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
-                let e_hat = f.eh0 + f.eh_dx * dx + f.eh_dy * dy;
-                irradiance_weight(xh - e_hat, f.sensor_normal, f.axis, self.irradiance_norm)?
+                let xh = affine(f.xh0.to_array(), f.xh_col.to_array(), f.xh_row.to_array(), col, row);
+                let e_hat = affine(f.eh0.to_array(), f.eh_dx.to_array(), f.eh_dy.to_array(), dx, dy);
+                let v = [xh[0].sub(e_hat[0]), xh[1].sub(e_hat[1]), xh[2].sub(e_hat[2])];
+                irradiance_weight_lanes(v, f.sensor_normal, f.axis, self.irradiance_norm)
             }
         };
-        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight, channel: None })
+        let finite = |v: [L; 3]| L::and(L::and(v[0].finite(), v[1].finite()), v[2].finite());
+        let ok = L::and(L::and(ok_line, ok_weight), L::and(weight.finite(), L::and(finite(d), finite(e))));
+        (e, d, weight, ok)
     }
 
     /// As [`generate_ray`](Self::generate_ray) but for an {I} point (mm), in {C}.
@@ -562,26 +616,161 @@ impl PupilCamera {
 /// point `x` (`x.xyz − w e`, valid for w = 0 too), oriented into the scene (against `axis`).
 #[inline]
 fn line_into_scene(x: DVec4, e: DVec3, axis: DVec3) -> Option<DVec3> {
-    let d = x.truncate() - x.w * e;
-    let along = d.dot(axis);
+    let (d, ok) = line_into_scene_lanes::<f64>(x.to_array(), e.to_array(), axis);
+    ok.then(|| DVec3::from_array(d))
+}
+
+/// [`line_into_scene`] in lanes (glam's operations and order: `d = x.xyz − w e`, the dot product
+/// left to right, `normalize` as d · (1 / √(d·d))); the mask is false where it gives `None`.
+#[inline(always)]
+fn line_into_scene_lanes<L: F64Lanes>(x: [L; 4], e: [L; 3], axis: DVec3) -> ([L; 3], L::Mask) {
+    let d = [x[0].sub(x[3].mul(e[0])), x[1].sub(x[3].mul(e[1])), x[2].sub(x[3].mul(e[2]))];
+    let along = L::dot(d, axis.to_array().map(L::splat));
     // A NaN in `d` makes `along` NaN (rejected here); an infinite one survives to the normalised
     // direction as a NaN (inf · 0), which every caller rejects with its finiteness test.
-    if !(along.abs() > 1e-300) {
-        return None;
-    }
-    Some(if along > 0.0 { -d } else { d }.normalize())
+    let ok = along.abs().gt(L::splat(1e-300));
+    let flip = along.gt(L::splat(0.0));
+    let d = d.map(|c| L::select(flip, c.neg(), c));
+    let recip = L::splat(1.0).div(L::dot(d, d).sqrt());
+    (d.map(|c| c.mul(recip)), ok)
+}
+
+/// `o + a·s + b·t` per component, in glam's order ((o + a s) + b t): the camera's affine maps.
+#[inline(always)]
+fn affine<L: F64Lanes, const N: usize>(o: [f64; N], a: [f64; N], b: [f64; N], s: L, t: L) -> [L; N] {
+    std::array::from_fn(|i| L::splat(o[i]).add(L::splat(a[i]).mul(s)).add(L::splat(b[i]).mul(t)))
 }
 
 /// The irradiance weight `norm · cosθ_s · cosθ_p / r²` of the image-side ray `v` (exit-pupil
 /// point → sensor point); `None` when light cannot reach the sensor from the exit-pupil side.
 #[inline]
 fn irradiance_weight(v: DVec3, sensor_normal: DVec3, axis: DVec3, norm: f64) -> Option<f64> {
-    let r2 = v.length_squared();
-    if !(r2 > 0.0) {
-        return None;
+    let (w, ok) = irradiance_weight_lanes::<f64>(v.to_array(), sensor_normal, axis, norm);
+    ok.then_some(w)
+}
+
+/// [`irradiance_weight`] in lanes; the mask is false where it gives `None`.
+#[inline(always)]
+fn irradiance_weight_lanes<L: F64Lanes>(v: [L; 3], sensor_normal: DVec3, axis: DVec3, norm: f64) -> (L, L::Mask) {
+    let r2 = L::dot(v, v);
+    let inv_r = L::splat(1.0).div(r2.sqrt());
+    let cos_s = L::dot(v, sensor_normal.to_array().map(L::splat)).abs().mul(inv_r);
+    let cos_p = L::dot(v, axis.to_array().map(L::splat)).mul(inv_r);
+    let ok = L::and(r2.gt(L::splat(0.0)), cos_p.gt(L::splat(0.0)));
+    (L::splat(norm).mul(cos_s).mul(cos_p).div(r2), ok)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optics::{PupilLens, Rotation};
+
+    /// The geometric camera ray as `generate_ray` computed it with glam's DVec3/DVec4 algebra
+    /// before the lane-wise body (release 0.6, kept here as the reference): the generic body must
+    /// give its bits, for one lane and for every lane of a batch.
+    fn reference_ray(c: &PupilCamera, col: f64, row: f64, pu: f64, pv: f64) -> Option<CameraRay> {
+        fn disk(u: f64, v: f64) -> (f64, f64) {
+            let a = 2.0 * u - 1.0;
+            let b = 2.0 * v - 1.0;
+            if a == 0.0 && b == 0.0 {
+                return (0.0, 0.0);
+            }
+            if a.abs() > b.abs() {
+                let (s, c) = crate::sampling::sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (b / a));
+                (a * c, a * s)
+            } else {
+                let (s, c) = crate::sampling::sin_cos_quarter(std::f64::consts::FRAC_PI_4 * (a / b));
+                (b * s, b * c)
+            }
+        }
+        let f = &c.fast;
+        let (dx, dy) = disk(pu, pv);
+        let x = f.x0 + f.x_col * col + f.x_row * row;
+        let e = f.e0 + f.e_dx * dx + f.e_dy * dy;
+        let d = x.truncate() - x.w * e;
+        let along = d.dot(f.axis_world);
+        if !(along.abs() > 1e-300) {
+            return None;
+        }
+        let d = if along > 0.0 { -d } else { d }.normalize();
+        let weight = match c.radiometry {
+            Radiometry::Radiance => 1.0,
+            Radiometry::Irradiance => {
+                let xh = f.xh0 + f.xh_col * col + f.xh_row * row;
+                let v = xh - (f.eh0 + f.eh_dx * dx + f.eh_dy * dy);
+                let r2 = v.length_squared();
+                if !(r2 > 0.0) {
+                    return None;
+                }
+                let inv_r = 1.0 / r2.sqrt();
+                let cos_s = v.dot(f.sensor_normal).abs() * inv_r;
+                let cos_p = v.dot(f.axis) * inv_r;
+                if !(cos_p > 0.0) {
+                    return None;
+                }
+                c.irradiance_norm * cos_s * cos_p / r2
+            }
+        };
+        (weight.is_finite() && d.is_finite() && e.is_finite()).then_some(CameraRay { origin: e, direction: d, weight, channel: None })
     }
-    let inv_r = 1.0 / r2.sqrt();
-    let cos_s = v.dot(sensor_normal).abs() * inv_r;
-    let cos_p = v.dot(axis) * inv_r;
-    (cos_p > 0.0).then(|| norm * cos_s * cos_p / r2)
+
+    fn bits(r: Option<CameraRay>) -> Option<([u64; 3], [u64; 3], u64)> {
+        r.map(|r| (r.origin.to_array().map(f64::to_bits), r.direction.to_array().map(f64::to_bits), r.weight.to_bits()))
+    }
+
+    /// `generate_ray` and `generate_rays_4` (portable and AVX lanes) give the reference's bits
+    /// for untilted and tilted lenses and sensors, a pinhole and a sensor inside the focal
+    /// length, both radiometries, pupil samples on the disk map's seams (centre, diagonals,
+    /// edges) and pixel positions on and far off the grid.
+    #[test]
+    fn lane_wise_rays_equal_the_glam_formula() {
+        let grid = SensorGrid::new(0.05, 64, 48).unwrap();
+        let w = DMat4::from_translation(DVec3::new(30.0, -20.0, 50.0)) * DMat4::from_rotation_y(20f64.to_radians());
+        let mut cams = Vec::new();
+        for (lens, tilt, sensor, dist) in [
+            (PupilLens::new(50.0, 1.0, -5.0, 3.0, 20.0).unwrap(), (0.0, 0.0), (0.0, 0.0), 58.0),
+            (PupilLens::new(50.0, 1.6, -5.0, 3.0, 20.0).unwrap(), (4.0, -2.0), (-3.0, 1.0), 60.0),
+            (PupilLens::new(50.0, 0.7, 2.0, -4.0, 0.0).unwrap(), (1.0, 0.0), (0.0, 2.0), 52.0),
+            (PupilLens::new(50.0, 1.0, 0.0, 0.0, 10.0).unwrap(), (0.0, 6.0), (0.0, 0.0), 30.0),
+        ] {
+            for radiometry in [Radiometry::Irradiance, Radiometry::Radiance] {
+                let pose = LensPose { rotation: Rotation::from_tilts_deg(tilt.0, tilt.1).unwrap() };
+                let s = SensorPose::new(dist, Rotation::from_tilts_deg(sensor.0, sensor.1).unwrap()).unwrap();
+                cams.push(PupilCamera::new(lens, pose, s, grid, radiometry, w).unwrap());
+            }
+        }
+        let us = [0.0, 0.5, 0.25, 0.75, 0.125, 0.999_999, 0.3, 0.61, 1e-9, 0.5 + 1e-12];
+        let (mut some, mut none) = (0, 0);
+        for c in &cams {
+            for (i, &pu) in us.iter().enumerate() {
+                for (j, &pv) in us.iter().enumerate() {
+                    let cols = [0.0, 31.7 + i as f64, 63.999, -1e4 * j as f64];
+                    let rows = [0.5, 47.2, 12.0 + j as f64, 1e4 * i as f64];
+                    let pus = [pu, pv, 1.0 - pu, pu];
+                    let pvs = [pv, pu, pv, 1.0 - pv];
+                    let want: [_; 4] = std::array::from_fn(|k| bits(reference_ray(c, cols[k], rows[k], pus[k], pvs[k])));
+                    for k in 0..4 {
+                        assert_eq!(bits(c.generate_ray(cols[k], rows[k], pus[k], pvs[k])), want[k], "one lane: {:?}", (cols[k], rows[k], pus[k], pvs[k]));
+                        if want[k].is_some() { some += 1 } else { none += 1 }
+                    }
+                    assert_eq!(c.generate_rays_4(cols, rows, pus, pvs).map(bits), want, "portable lanes");
+                    #[cfg(target_arch = "x86_64")]
+                    if std::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU has avx2 (checked).
+                        let got = unsafe { avx2_rays(c, cols, rows, pus, pvs) };
+                        assert_eq!(got.map(bits), want, "AVX lanes");
+                    }
+                }
+            }
+        }
+        // Both outcomes were exercised.
+        assert!(some > 1000 && none > 50, "{some} rays, {none} without");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2_rays(c: &PupilCamera, col: [f64; 4], row: [f64; 4], pu: [f64; 4], pv: [f64; 4]) -> [Option<CameraRay>; 4] {
+        // SAFETY: the caller checked avx2; compiled with it here.
+        unsafe { c.generate_rays_4_avx2(col, row, pu, pv) }
+    }
 }
