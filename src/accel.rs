@@ -708,14 +708,16 @@ impl Accel {
         if self.nodes.is_empty() {
             return None;
         }
-        if !(ray.origin.is_finite() && ray.dir.is_finite()) || ray.dir == Vec3::ZERO || !(ray.tmin < ray.tmax) {
+        // The same tests as on Vec3 (per component; -0 equals 0), in three SSE lanes.
+        let (o, d) = (Vec3A::from(ray.origin), Vec3A::from(ray.dir));
+        if !(o.is_finite() && d.is_finite()) || d == Vec3A::ZERO || !(ray.tmin < ray.tmax) {
             return None;
         }
         // A scene of a few triangles: all of them at once (`tiny`), unless two tie.
         #[cfg(target_arch = "x86_64")]
         if let (Some(tiny), Traversal::Bvh8, NodeTest::Avx2) = (&self.tiny, self.traversal, self.node_test) {
             // SAFETY: NodeTest::Avx2 is chosen only when the CPU reports avx2 and fma.
-            let answer = unsafe { tiny.query::<ANY>(ray.origin.into(), ray.dir.into(), ray.tmin.max(0.0), ray.tmax) };
+            let answer = unsafe { tiny.query::<ANY>(o, d, ray.tmin.max(0.0), ray.tmax) };
             if let tiny::Answer::Found(res) = answer {
                 return res.map(|(t, p, u, v)| Hit { t, triangle: self.tris.scene_id(p as usize), u, v });
             }
