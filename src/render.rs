@@ -15,10 +15,12 @@
 //! bit-identical for any thread count.
 //!
 //! **Batches.** A pixel's samples go in batches of four ([`SampleLi`]): the batch's camera
-//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`), then their closest
-//! hits, then each path in sample-index order with the sampler re-seeded at the dimension its
-//! camera ray stopped at. Every value is the one-by-one order's (the same operations per
-//! sample); only independent work of four samples now sits side by side in the pipeline.
+//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`; the four geometric
+//! camera rays in f64 lanes, `PupilCamera::generate_rays_4`), then their closest hits, then each
+//! path in sample-index order with the sampler returned to the state its camera ray left
+//! (`PixelSampler::resume`). Every value is the one-by-one order's (the same operations per
+//! sample); only independent work of four samples now sits side by side in the pipeline, or in
+//! the lanes of one instruction.
 //!
 //! **Instruction sets.** Each row runs in one of two compilations of the same loop, chosen once
 //! per render: an AVX2 + FMA + BMI2 copy where the CPU has them (`render_row_avx2`), else the
@@ -322,9 +324,9 @@ where
         };
         // Samples in batches of CAMERA_BATCH: first the camera rays of the batch (independent
         // of each other, so their sampler and camera arithmetic overlaps in the pipeline),
-        // then their closest hits, then each ray's path in sample order; the sampler is
-        // re-seeded for each path at the dimension its camera ray stopped at, so every value
-        // is as in one-by-one order. (Batches of 8 measured no faster, README "Speed".)
+        // then their closest hits, then each ray's path in sample order; the sampler resumes
+        // each path where its camera ray left it, so every value is as in one-by-one order.
+        // (Batches of 8 measured no faster, README "Speed".)
         let mut s = s0;
         while s < s1 {
             let n = (s1 - s).min(CAMERA_BATCH);
