@@ -689,19 +689,35 @@ impl Accel {
         self.dispatch::<true>(ray).is_some()
     }
 
+    /// [`intersect`](Self::intersect), always inlined: compiled into the render loop's AVX2 copy
+    /// (crate::render), a tiny scene's test ([`tiny`]) runs there in line instead of behind two
+    /// portable calls (the same answers: the same code).
+    #[inline(always)]
+    pub fn intersect_inline(&self, ray: &Ray) -> Option<Hit> {
+        self.dispatch::<false>(ray)
+    }
+
+    /// [`occluded`](Self::occluded), always inlined (as [`intersect_inline`](Self::intersect_inline)).
+    #[inline(always)]
+    pub fn occluded_inline(&self, ray: &Ray) -> bool {
+        self.dispatch::<true>(ray).is_some()
+    }
+
     #[inline(always)]
     fn dispatch<const ANY: bool>(&self, ray: &Ray) -> Option<Hit> {
         if self.nodes.is_empty() {
             return None;
         }
-        if !(ray.origin.is_finite() && ray.dir.is_finite()) || ray.dir == Vec3::ZERO || !(ray.tmin < ray.tmax) {
+        // The same tests as on Vec3 (per component; -0 equals 0), in three SSE lanes.
+        let (o, d) = (Vec3A::from(ray.origin), Vec3A::from(ray.dir));
+        if !(o.is_finite() && d.is_finite()) || d == Vec3A::ZERO || !(ray.tmin < ray.tmax) {
             return None;
         }
         // A scene of a few triangles: all of them at once (`tiny`), unless two tie.
         #[cfg(target_arch = "x86_64")]
         if let (Some(tiny), Traversal::Bvh8, NodeTest::Avx2) = (&self.tiny, self.traversal, self.node_test) {
             // SAFETY: NodeTest::Avx2 is chosen only when the CPU reports avx2 and fma.
-            let answer = unsafe { tiny.query::<ANY>(ray.origin.into(), ray.dir.into(), ray.tmin.max(0.0), ray.tmax) };
+            let answer = unsafe { tiny.query::<ANY>(o, d, ray.tmin.max(0.0), ray.tmax) };
             if let tiny::Answer::Found(res) = answer {
                 return res.map(|(t, p, u, v)| Hit { t, triangle: self.tris.scene_id(p as usize), u, v });
             }

@@ -15,10 +15,12 @@
 //! bit-identical for any thread count.
 //!
 //! **Batches.** A pixel's samples go in batches of four ([`SampleLi`]): the batch's camera
-//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`), then their closest
-//! hits, then each path in sample-index order with the sampler re-seeded at the dimension its
-//! camera ray stopped at. Every value is the one-by-one order's (the same operations per
-//! sample); only independent work of four samples now sits side by side in the pipeline.
+//! rays first (sampler dimensions 0–3 lane-wise, `PixelSampler::next_4d`; the four geometric
+//! camera rays in f64 lanes, `PupilCamera::generate_rays_4`), then their closest hits, then each
+//! path in sample-index order with the sampler returned to the state its camera ray left
+//! (`PixelSampler::resume`). Every value is the one-by-one order's (the same operations per
+//! sample); only independent work of four samples now sits side by side in the pipeline, or in
+//! the lanes of one instruction.
 //!
 //! **Instruction sets.** Each row runs in one of two compilations of the same loop, chosen once
 //! per render: an AVX2 + FMA + BMI2 copy where the CPU has them (`render_row_avx2`), else the
@@ -198,7 +200,7 @@ where
                     // SAFETY: `avx2` is true only when the CPU reports every feature it enables.
                     #[cfg(target_arch = "x86_64")]
                     true => unsafe { render_row_avx2(&rows, pixels) },
-                    _ => render_row(&rows, pixels),
+                    _ => render_row::<false, _, _>(&rows, pixels),
                 };
                 vignetted.fetch_add(vig, Ordering::Relaxed);
                 bar.inc((s1 - s0) as u64);
@@ -296,12 +298,13 @@ where
     F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
-    render_row(job, pixels)
+    render_row::<true, F, P>(job, pixels)
 }
 
 /// Samples s0..s1 of every pixel of one row (see the module docs); returns the vignetted count.
+/// `AVX2`: compiled into [`render_row_avx2`] (the lane-wise parts then use AVX2 lanes).
 #[inline(always)]
-fn render_row<F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
+fn render_row<const AVX2: bool, F, P>(job: &RowJob<F, P>, pixels: &mut [crate::film::PixelAccum]) -> u64
 where
     F: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
@@ -321,18 +324,48 @@ where
         };
         // Samples in batches of CAMERA_BATCH: first the camera rays of the batch (independent
         // of each other, so their sampler and camera arithmetic overlaps in the pipeline),
-        // then their closest hits, then each ray's path in sample order; the sampler is
-        // re-seeded for each path at the dimension its camera ray stopped at, so every value
-        // is as in one-by-one order. (Batches of 8 measured no faster, README "Speed".)
+        // then their closest hits, then each ray's path in sample order; the sampler resumes
+        // each path where its camera ray left it, so every value is as in one-by-one order.
+        // (Batches of 8 measured no faster, README "Speed".)
         let mut s = s0;
         while s < s1 {
             let n = (s1 - s).min(CAMERA_BATCH);
             let mut rays: [Option<CameraRay>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
-            let mut next_dim = [0u32; CAMERA_BATCH as usize];
+            let mut states = [crate::sampler::SampleState::default(); CAMERA_BATCH as usize];
+            if n == CAMERA_BATCH && !camera.samples_psf() {
+                // A full batch without the PSF dimensions: the four camera rays lane-wise
+                // (`PupilCamera::generate_rays_4`, each lane the bits of `generate_ray`).
+                let (mut cols, mut rows, mut pus, mut pvs) = ([0.0; 4], [0.0; 4], [0.0; 4], [0.0; 4]);
+                for k in 0..CAMERA_BATCH as usize {
+                    sampler.start_sample((s + k as u32) as u64);
+                    let [jx, jy, pu, pv] = match AVX2 {
+                        // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                        #[cfg(target_arch = "x86_64")]
+                        true => unsafe { sampler.next_4d_avx2() },
+                        _ => sampler.next_4d(),
+                    };
+                    (cols[k], rows[k], pus[k], pvs[k]) = (col as f64 + jx, row as f64 + jy, pu, pv);
+                    states[k] = sampler.sample_state();
+                }
+                rays = match AVX2 {
+                    // SAFETY: as above.
+                    #[cfg(target_arch = "x86_64")]
+                    true => unsafe { camera.generate_rays_4_avx2(cols, rows, pus, pvs) },
+                    _ => camera.generate_rays_4(cols, rows, pus, pvs),
+                };
+            }
             for k in 0..n as usize {
+                if n == CAMERA_BATCH && !camera.samples_psf() {
+                    break;
+                }
                 sampler.start_sample((s + k as u32) as u64);
                 // Dimensions 0–1 pixel jitter, 2–3 pupil, in one lane-wise draw.
-                let [jx, jy, pu, pv] = sampler.next_4d();
+                let [jx, jy, pu, pv] = match AVX2 {
+                    // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                    #[cfg(target_arch = "x86_64")]
+                    true => unsafe { sampler.next_4d_avx2() },
+                    _ => sampler.next_4d(),
+                };
                 // Diffraction takes two more camera dimensions (crate::psf).
                 rays[k] = if camera.samples_psf() {
                     let (psf, (pu, pv)) = match depth {
@@ -347,7 +380,7 @@ where
                 } else {
                     camera.generate_ray(col as f64 + jx, row as f64 + jy, pu, pv)
                 };
-                next_dim[k] = sampler.dimension();
+                states[k] = sampler.sample_state();
             }
             // The batch's first hits (independent traversals), then the paths in sample order.
             let mut firsts: [Option<F::First>; CAMERA_BATCH as usize] = [None; CAMERA_BATCH as usize];
@@ -357,16 +390,25 @@ where
             for k in 0..n as usize {
                 match (rays[k], firsts[k]) {
                     (Some(ray), Some(first)) => {
-                        sampler.start_sample((s + k as u32) as u64);
-                        sampler.skip(next_dim[k]);
+                        sampler.resume(states[k]);
                         let mut sample = li.shade(&ray, first, &mut sampler);
                         if let Some(c) = ray.channel {
                             sample.rgb = crate::psf::select_channel(sample.rgb, c);
                         }
-                        px.add_sample(ray.weight, &sample);
+                        match AVX2 {
+                            // SAFETY: AVX2 is true only in `render_row_avx2` (its caller checked the CPU).
+                            #[cfg(target_arch = "x86_64")]
+                            true => unsafe { px.add_sample_avx2(ray.weight, &sample) },
+                            _ => px.add_sample(ray.weight, &sample),
+                        }
                     }
                     _ => {
-                        px.add_vignetted();
+                        match AVX2 {
+                            // SAFETY: as above.
+                            #[cfg(target_arch = "x86_64")]
+                            true => unsafe { px.add_vignetted_avx2() },
+                            _ => px.add_vignetted(),
+                        }
                         vig += 1;
                     }
                 }
