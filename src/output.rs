@@ -65,18 +65,31 @@ pub struct ExrLayers {
 }
 
 impl ExrLayers {
-    /// The film's mean image plus the requested layers.
+    /// The film's mean image plus the requested layers. Each is one serial pass over the film
+    /// (144 B a pixel: 1.4 GB at 3380 x 2800), so they run side by side on the rayon pool; every
+    /// value is computed as alone, so the layers are the same to the bit.
     pub fn from_film(film: &Film, layers: &[Layer]) -> Self {
-        let mut out = ExrLayers { rgb: film.mean_image(), ..Default::default() };
-        for l in layers {
-            match l {
-                Layer::Depth => out.depth = Some(film.depth_layer()),
-                Layer::Position => out.position = Some(film.position_layer()),
-                Layer::Normal => out.normal = Some(film.normal_layer()),
-                Layer::Variance => out.variance = Some(film.variance_image()),
-            }
-        }
-        out
+        use rayon::prelude::*;
+        let has = |l: Layer| layers.contains(&l);
+        // One task per conversion: [mean, depth, position, normal, variance].
+        let mut images: [Option<Image>; 4] = Default::default();
+        let mut depth = None;
+        rayon::join(
+            || {
+                images.par_iter_mut().enumerate().for_each(|(k, slot)| {
+                    *slot = match k {
+                        0 => Some(film.mean_image()),
+                        1 if has(Layer::Position) => Some(film.position_layer()),
+                        2 if has(Layer::Normal) => Some(film.normal_layer()),
+                        3 if has(Layer::Variance) => Some(film.variance_image()),
+                        _ => None,
+                    }
+                })
+            },
+            || depth = has(Layer::Depth).then(|| film.depth_layer()),
+        );
+        let [rgb, position, normal, variance] = images;
+        ExrLayers { rgb: rgb.unwrap_or_else(|| unreachable!("slot 0 is always set")), depth, position, normal, variance }
     }
 }
 
@@ -225,7 +238,7 @@ fn check_len(path: &Path, what: &str, len: usize, w: u32, h: u32) -> Result<()> 
 /// Write a float32 EXR with RGB and whichever layers `layers` holds.
 pub(crate) fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
     let (w, h) = (layers.rgb.width, layers.rgb.height);
-    let mut planes: Vec<(&str, Vec<f32>)> = Vec::new();
+    let mut planes: Vec<(&'static str, Vec<f32>)> = Vec::new();
     let mut push3 = |names: &'static [&'static str], img: &Image, what: &str| -> Result<()> {
         check_len(path, what, img.data.len(), w, h)?;
         if (img.width, img.height) != (w, h) {
@@ -249,24 +262,38 @@ pub(crate) fn write_exr_layers(path: &Path, layers: &ExrLayers) -> Result<()> {
     if let Some(d) = &layers.depth {
         planes.push(("Z", d.clone()));
     }
-    let refs: Vec<(&str, &[f32])> = planes.iter().map(|(n, v)| (*n, v.as_slice())).collect();
-    write_exr_channels(path, w, h, &refs)
+    write_exr_planes(path, w, h, planes)
 }
 
 /// Write a float32 EXR (ZIP, lossless) with the named channels, atomically.
 pub fn write_exr_channels(path: &Path, width: u32, height: u32, channels: &[(&str, &[f32])]) -> Result<()> {
-    use exr::prelude as x;
-    use exr::prelude::traits::WritableImage;
+    check_planes(path, width, height, channels.iter().map(|(n, d)| (*n, d.len())))?;
+    write_exr_planes(path, width, height, channels.iter().map(|(n, d)| (*n, d.to_vec())).collect())
+}
+
+/// An EXR needs at least one pixel, and every channel `width x height` values.
+fn check_planes<'a>(path: &Path, width: u32, height: u32, lens: impl Iterator<Item = (&'a str, usize)>) -> Result<()> {
     let n = width as usize * height as usize;
     if n == 0 {
         return Err(Error::invalid(format!("{}: image size", path.display()), format!("{width}x{height}"), "an EXR needs at least one pixel"));
     }
+    for (name, len) in lens {
+        if len != n {
+            return Err(Error::invalid(format!("{}: channel {name}", path.display()), len, format!("need {n} values")));
+        }
+    }
+    Ok(())
+}
+
+/// [`write_exr_channels`] with the channels' values handed over (the encoder takes them as they
+/// are: no copy of an image's planes, 38 MB each at 3380 x 2800).
+fn write_exr_planes(path: &Path, width: u32, height: u32, channels: Vec<(&str, Vec<f32>)>) -> Result<()> {
+    use exr::prelude as x;
+    use exr::prelude::traits::WritableImage;
+    check_planes(path, width, height, channels.iter().map(|(n, d)| (*n, d.len())))?;
     let mut list: Vec<x::AnyChannel<x::FlatSamples>> = Vec::new();
     for (name, data) in channels {
-        if data.len() != n {
-            return Err(Error::invalid(format!("{}: channel {name}", path.display()), data.len(), format!("need {n} values")));
-        }
-        list.push(x::AnyChannel::new(*name, x::FlatSamples::F32(data.to_vec())));
+        list.push(x::AnyChannel::new(name, x::FlatSamples::F32(data)));
     }
     let attributes = x::LayerAttributes { software_name: x::Text::new_or_none(software_tag()), ..Default::default() };
     let layer = x::Layer::new(
@@ -388,16 +415,37 @@ pub use crate::color::srgb_encode_u8;
 
 /// Write an 8-bit sRGB PNG of a linear image (clamped; see the module docs).
 pub fn write_png_srgb(path: &Path, image: &Image) -> Result<()> {
-    use image::ImageEncoder;
     let (w, h) = (image.width, image.height);
     if w == 0 || h == 0 {
         return Err(Error::invalid(format!("{}: image size", path.display()), format!("{w}x{h}"), "a PNG needs at least one pixel"));
     }
     check_len(path, "rgb", image.data.len(), w, h)?;
-    let bytes: Vec<u8> = image.data.iter().flat_map(|p| p.map(srgb_encode_u8)).collect();
+    write_png_bytes(path, w, h, &srgb_bytes(image, 1.0))
+}
+
+/// The 8-bit sRGB codes of `image` times `scale` (f32 products, as [`crate::scene::photometry::scaled_image`]
+/// forms them; a scale of 1 leaves every value as it is), row-major RGB. Rows in parallel: the
+/// encoding is a `powf` per channel, 28 M of them at 3380 x 2800.
+fn srgb_bytes(image: &Image, scale: f32) -> Vec<u8> {
+    use rayon::prelude::*;
+    let w = (image.width as usize).max(1);
+    let mut bytes = vec![0u8; image.data.len() * 3];
+    bytes.par_chunks_mut(3 * w).zip(image.data.par_chunks(w)).for_each(|(out, row)| {
+        for (o, p) in out.chunks_exact_mut(3).zip(row) {
+            for c in 0..3 {
+                o[c] = srgb_encode_u8(p[c] * scale);
+            }
+        }
+    });
+    bytes
+}
+
+/// Encode `w x h` RGB8 bytes as a PNG, written atomically.
+fn write_png_bytes(path: &Path, w: u32, h: u32, bytes: &[u8]) -> Result<()> {
+    use image::ImageEncoder;
     write_atomic(path, |out| {
         image::codecs::png::PngEncoder::new(out)
-            .write_image(&bytes, w, h, image::ExtendedColorType::Rgb8)
+            .write_image(bytes, w, h, image::ExtendedColorType::Rgb8)
             .map_err(|e| Error::parse(path, format!("PNG encoding failed: {e}")))
     })
 }
@@ -409,7 +457,13 @@ pub(crate) fn write_png_preview(path: &Path, image: &Image, exposure_scale: f64)
     if !(exposure_scale.is_finite() && exposure_scale > 0.0) {
         return Err(Error::invalid(format!("{}: exposure scale", path.display()), exposure_scale, "must be finite and > 0"));
     }
-    write_png_srgb(path, &crate::scene::photometry::scaled_image(image, exposure_scale))
+    let (w, h) = (image.width, image.height);
+    if w == 0 || h == 0 {
+        return Err(Error::invalid(format!("{}: image size", path.display()), format!("{w}x{h}"), "a PNG needs at least one pixel"));
+    }
+    check_len(path, "rgb", image.data.len(), w, h)?;
+    // The scale folded into the encoding: the same f32 product as the scaled image, without it.
+    write_png_bytes(path, w, h, &srgb_bytes(image, exposure_scale as f32))
 }
 
 /// Write pretty-printed JSON (with a trailing newline).

@@ -211,6 +211,15 @@ fn tiny_sweep_end_to_end() {
     let again = run_sweep(&tiny_scene(), &out, &quiet()).unwrap();
     assert!(again.frames_rendered.is_empty() && !again.pinhole_rendered && again.ground_truth_written.is_empty());
     assert_eq!(again.frames_skipped, vec![0, 1, 2]);
+
+    // The contact sheet of a run that rendered its frames is made from the images in memory; a
+    // run that rendered none reads the frames back from their EXRs: the two must be the same.
+    let sheet = out.join("contact_sheet.png");
+    let from_memory = std::fs::read(&sheet).unwrap();
+    std::fs::remove_file(&sheet).unwrap();
+    let read_back = run_sweep(&tiny_scene(), &out, &quiet()).unwrap();
+    assert!(read_back.frames_rendered.is_empty() && read_back.contact_sheet.is_some());
+    assert!(std::fs::read(&sheet).unwrap() == from_memory, "contact sheet from the EXRs differs from the one made in memory");
 }
 
 /// v_s: the sensor pivot's distance from the exit pupil, from the manifest.

@@ -1,8 +1,10 @@
 //! Running a sweep ([`run_sweep`]): resume what is complete, refuse (or re-render) what changed,
 //! render the frames of the run's range, the pinhole reference and the ground truth, then write
 //! the manifest and the contact sheet. Layout and resuming rules: the [`crate::sweep`] docs.
+//! An image's files are written on a second thread while the next image renders (`Writes`):
+//! the same files, in the same order, each atomically.
 
-use super::contact_sheet::write_contact_sheet;
+use super::contact_sheet::{cell_from_image, write_contact_sheet, SheetLayout};
 use super::ground_truth::ground_truth;
 use super::manifest::{build_manifest, frame_files, pose_entry, sensor_entry};
 use super::plan::{plan_sweep, SweepPlan};
@@ -11,12 +13,14 @@ use crate::accel::Accel;
 use crate::camera::desc::{build_camera, CameraDesc};
 use crate::dataset;
 use crate::error::{Error, Result};
-use crate::output::{write_exr, write_json, Layer};
+use crate::output::{write_exr_layers, write_json, Layer};
+use crate::raster::Image;
 use crate::pipeline::{render_scene, render_summary};
 use crate::scene::description::load_scene_file;
 use crate::settings::RenderOverrides;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -80,9 +84,12 @@ pub struct PhaseTimes {
     pub load: PhaseTime,
     /// The BVH build (once per run, on first need).
     pub accel: PhaseTime,
-    /// The frames' renders (the sampling loop only).
+    /// The frames' renders (the sampling loop only; the CPU figure also holds the previous
+    /// frame's writing, which runs beside the render on a second thread).
     pub frame_render: PhaseTime,
-    /// The frames' PNG preview, JSON sidecar and EXR (compression included).
+    /// The frames' PNG preview, JSON sidecar and EXR: the film's conversion to the images, and
+    /// the wait for a frame's writing still running when the next frame's is due (or the run
+    /// ends). The writing itself overlaps the next ground truth and render.
     pub frame_write: PhaseTime,
     pub pinhole_render: PhaseTime,
     pub pinhole_write: PhaseTime,
@@ -112,6 +119,10 @@ impl Mark {
     }
     fn add_to(&self, p: &mut PhaseTime) {
         p.count += 1;
+        self.add_time_to(p);
+    }
+    /// [`Mark::add_to`] without counting a step (more time of a step already counted).
+    fn add_time_to(&self, p: &mut PhaseTime) {
         p.wall_s += self.0.elapsed().as_secs_f64();
         p.cpu_s = match (self.1, process_cpu_s()) {
             (Some(a), Some(b)) => Some(p.cpu_s.unwrap_or(0.0) + (b - a)),
@@ -162,31 +173,96 @@ struct ImageJob<'a> {
     render: &'a crate::settings::RenderConfig,
     exr: PathBuf,
     what: serde_json::Value,
+    /// A frame: its index and the contact sheet's layout, to make its cell from the image.
+    cell: Option<(usize, SheetLayout)>,
 }
 
-/// Render one image and write PNG, JSON and — last — the EXR; the render's time is added to
-/// `render_phase`, the writing's to `write_phase`. Returns the render's own elapsed seconds.
+/// Which write phase of [`PhaseTimes`] an image's writing counts in.
+#[derive(Clone, Copy)]
+enum WritePhase {
+    Frame,
+    Pinhole,
+}
+
+impl WritePhase {
+    fn of(self, p: &mut PhaseTimes) -> &mut PhaseTime {
+        match self {
+            WritePhase::Frame => &mut p.frame_write,
+            WritePhase::Pinhole => &mut p.pinhole_write,
+        }
+    }
+}
+
+/// What an image's write hands back: its contact-sheet cell (frames).
+type Written = Option<(usize, (SheetLayout, Image))>;
+
+/// The image whose files are being written on a second thread while the run goes on (frame k's
+/// PNG, JSON and EXR while frame k+1 renders: on 2 cores the render leaves room, and the
+/// writing's serial parts — PNG deflate, fsync — no longer hold the render up). At most one at
+/// a time; each is joined before the next starts, and all before the manifest is written. The
+/// files are written in the same order as before (PNG, JSON, EXR last), each atomically.
+#[derive(Default)]
+struct Writes {
+    pending: Option<(WritePhase, std::thread::JoinHandle<Result<Written>>)>,
+    /// Contact-sheet cells of the frames written by this run.
+    cells: BTreeMap<usize, (SheetLayout, Image)>,
+}
+
+impl Writes {
+    /// Wait for the image being written (the wait counts in its write phase) and take its result.
+    fn wait(&mut self, phases: &mut PhaseTimes) -> Result<()> {
+        let Some((phase, handle)) = self.pending.take() else { return Ok(()) };
+        let m = Mark::now();
+        let written = handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        m.add_time_to(phase.of(phases));
+        if let Some((k, cell)) = written? {
+            self.cells.insert(k, cell);
+        }
+        Ok(())
+    }
+}
+
+/// Render one image, then start writing its PNG, JSON and — last — EXR on the second thread of
+/// [`Writes`] (after the previous image's writing is done). The render's time is added to the
+/// job's render phase; the film's conversion and any wait for the previous writing to its write
+/// phase (the writing itself overlaps what the run does next, and its CPU counts there). Returns
+/// the render's own elapsed seconds.
 fn render_image(
     plan: &SweepPlan,
     scene: &crate::scene::Scene,
     accel: &Accel,
     job: ImageJob,
     progress: bool,
-    (render_phase, write_phase): (&mut PhaseTime, &mut PhaseTime),
+    (phases, render_phase, write_phase): (&mut PhaseTimes, fn(&mut PhaseTimes) -> &mut PhaseTime, WritePhase),
+    writes: &mut Writes,
 ) -> Result<f64> {
-    let exr = job.exr.as_path();
+    let exr = job.exr;
     let m = Mark::now();
     let camera = build_camera(job.cam)?;
     // An old sidecar must not survive beside a half-replaced image: without it the image counts
     // as missing until the new EXR (written last) is in place.
     remove_if_present(&exr.with_extension("json"))?;
     let result = render_scene(scene, accel, &camera, job.render, progress)?;
-    m.add_to(render_phase);
+    m.add_to(render_phase(phases));
+    writes.wait(phases)?;
     let m = Mark::now();
-    crate::output::write_png_preview(&exr.with_extension("png"), &result.film.mean_image(), plan.png_scale())?;
-    write_json(&exr.with_extension("json"), &sidecar(plan, job.what, job.cam, job.render, &result))?;
-    write_exr(exr, &result.film, &[Layer::Depth, Layer::Variance])?;
-    m.add_to(write_phase);
+    let side = sidecar(plan, job.what, job.cam, job.render, &result);
+    let layers = crate::output::ExrLayers::from_film(&result.film, &[Layer::Depth, Layer::Variance]);
+    let (png_scale, cell, film) = (plan.png_scale(), job.cell, result.film);
+    let exr_shown = exr.clone();
+    let handle = std::thread::Builder::new()
+        .name("sweep-writer".into())
+        .spawn(move || -> Result<Written> {
+            // The film (1.4 GB at full size) is freed here, not on the rendering thread.
+            drop(film);
+            crate::output::write_png_preview(&exr.with_extension("png"), &layers.rgb, png_scale)?;
+            write_json(&exr.with_extension("json"), &side)?;
+            write_exr_layers(&exr, &layers)?;
+            Ok(cell.map(|(k, l)| (k, (l, cell_from_image(&layers.rgb, &l)))))
+        })
+        .map_err(|e| Error::io(&exr_shown, e))?;
+    writes.pending = Some((write_phase, handle));
+    m.add_to(write_phase.of(phases));
     Ok(result.elapsed_s)
 }
 
@@ -314,13 +390,17 @@ pub fn run_sweep(scene_path: &Path, out_dir: &Path, opts: &SweepOptions) -> Resu
         accel: None,
         eta: Eta::new(&plan, &todo, opts.fuse_after),
         report: SweepReport::empty(out_dir, n, range),
+        writes: Writes::default(),
     };
     load_mark.add_to(&mut run.report.phases.load);
     run.announce(&todo, range);
-    run.frames(&todo, range)?;
-    run.reference_images(&todo)?;
+    let made = run.frames(&todo, range).and_then(|()| run.reference_images(&todo));
+    // The last image's writing is waited for even when a render failed (no thread outlives the
+    // run); the first error is the one reported.
+    let written = run.writes.wait(&mut run.report.phases);
+    made.and(written)?;
     let finish_mark = Mark::now();
-    let mut report = finish(&plan, out_dir, run.report, opts)?;
+    let mut report = finish(&plan, out_dir, run.report, opts, &run.writes.cells)?;
     finish_mark.add_to(&mut report.phases.finish);
     report.elapsed_s = start.elapsed().as_secs_f64();
     say(opts, phase_summary(&report.phases));
@@ -464,6 +544,7 @@ struct Run<'a> {
     accel: Option<Accel>,
     eta: Eta,
     report: SweepReport,
+    writes: Writes,
 }
 
 /// The scene's BVH, built the first time an image needs it (a run with nothing to render never
@@ -517,9 +598,10 @@ impl Run<'_> {
             let acc = accel(&mut self.accel, self.scene, &mut self.report.phases.accel)?;
             say(opts, format!("frame {k} ({}/{total} this run), {} = {value:+.4} {unit}", done_now + 1, plan.spec.kind.name()));
             let t0 = Instant::now();
-            let job = ImageJob { cam, render: &plan.render, exr: out_dir.join(&f.exr), what: json!({ "frame": k, "value": value, "unit": unit }) };
-            let ph = &mut self.report.phases;
-            let t = render_image(plan, self.scene, acc, job, !opts.quiet, (&mut ph.frame_render, &mut ph.frame_write))?;
+            let cell = Some((k, SheetLayout::new(n, plan.base.grid.width_px, plan.base.grid.height_px)));
+            let job = ImageJob { cam, render: &plan.render, exr: out_dir.join(&f.exr), what: json!({ "frame": k, "value": value, "unit": unit }), cell };
+            let phases = (&mut self.report.phases, (|p| &mut p.frame_render) as fn(&mut PhaseTimes) -> &mut PhaseTime, WritePhase::Frame);
+            let t = render_image(plan, self.scene, acc, job, !opts.quiet, phases, &mut self.writes)?;
             self.eta.frame_s.push(t0.elapsed().as_secs_f64());
             self.eta.frames_left -= 1;
             done_now += 1;
@@ -540,9 +622,9 @@ impl Run<'_> {
             let t0 = Instant::now();
             let what = json!({ "reference_pinhole": true, "value": plan.spec.reference_value, "unit": plan.spec.kind.unit() });
             let cam = plan.pinhole_camera();
-            let job = ImageJob { cam: &cam, render: &render, exr: out_dir.join("reference_pinhole.exr"), what };
-            let ph = &mut self.report.phases;
-            render_image(plan, self.scene, acc, job, !opts.quiet, (&mut ph.pinhole_render, &mut ph.pinhole_write))?;
+            let job = ImageJob { cam: &cam, render: &render, exr: out_dir.join("reference_pinhole.exr"), what, cell: None };
+            let phases = (&mut self.report.phases, (|p| &mut p.pinhole_render) as fn(&mut PhaseTimes) -> &mut PhaseTime, WritePhase::Pinhole);
+            render_image(plan, self.scene, acc, job, !opts.quiet, phases, &mut self.writes)?;
             self.eta.pinhole_left = false;
             self.report.pinhole_rendered = true;
             say(opts, format!("pinhole reference done in {:.1} s; {}", t0.elapsed().as_secs_f64(), self.eta.say()));
@@ -583,13 +665,13 @@ fn phase_summary(p: &PhaseTimes) -> String {
 }
 
 /// The manifest (always) and the contact sheet (once every frame is there).
-fn finish(plan: &SweepPlan, out_dir: &Path, mut report: SweepReport, opts: &SweepOptions) -> Result<SweepReport> {
+fn finish(plan: &SweepPlan, out_dir: &Path, mut report: SweepReport, opts: &SweepOptions, cells: &BTreeMap<usize, (SheetLayout, Image)>) -> Result<SweepReport> {
     let mut manifest = build_manifest(plan, out_dir)?;
     if manifest.frames.iter().all(|f| f.complete) {
         let sheet = out_dir.join("contact_sheet.png");
         if !report.frames_rendered.is_empty() || !sheet.is_file() {
             say(opts, "writing the contact sheet".into());
-            write_contact_sheet(&manifest, out_dir, &sheet)?;
+            write_contact_sheet(&manifest, out_dir, &sheet, cells)?;
         }
         manifest.contact_sheet = Some("contact_sheet.png".into());
         report.contact_sheet = Some(sheet);
