@@ -551,6 +551,8 @@ impl Accel {
 
     fn build_inner(scene: &Scene, quality: BuildQuality, keep_cwbvh: bool) -> Result<Accel> {
         validate_scene(scene)?;
+        // Large freed blocks go back to the system from here on (peak memory, README "Speed").
+        build::fix_mmap_threshold();
         #[cfg(target_arch = "x86_64")]
         let node_test = if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             NodeTest::Avx2
