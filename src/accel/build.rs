@@ -410,7 +410,9 @@ fn collapse_from(bvh2: &Bvh2, t: &Tables, start: u32, root: u32, nodes: &mut Vec
         let mut node = Node8::EMPTY;
         let bb = bn[b as usize].aabb();
         let pad = (bb.max - bb.min).to_array().map(|e| e * (1.0 / 1048576.0));
-        let mut inner = Vec::new();
+        // The slots that are inner nodes, (node index, BVH2 node): at most 8, no heap.
+        let mut inner = [(0u32, 0u32); 8];
+        let mut inner_len = 0;
         for (s, &i) in slots[..len].iter().enumerate() {
             let nd = &bn[i as usize];
             let child = if t.dec[i as usize][0] & D_LEAF != 0 {
@@ -428,28 +430,52 @@ fn collapse_from(bvh2: &Bvh2, t: &Tables, start: u32, root: u32, nodes: &mut Vec
             } else {
                 let idx = nodes.len() as u32;
                 nodes.push(Node8::EMPTY);
-                inner.push((idx, i));
+                inner[inner_len] = (idx, i);
+                inner_len += 1;
                 idx
             };
             node.set_slot(s, child, nd.aabb().min.into(), nd.aabb().max.into(), pad);
         }
         nodes[at as usize] = node;
         // Depth first, first child first.
-        work.extend(inner.into_iter().rev());
+        work.extend(inner[..inner_len].iter().rev().copied());
     }
 }
 
 /// Append the primitive ids under BVH2 node `i` (left to right) to `order`.
+///
+/// Called once per leaf (673 k times for the heavy scene), on subtrees of ≤ `max_leaf` (3)
+/// triangles, so the stack lives in a fixed array: a heap-allocated stack per call was 313 M of
+/// the build's instructions (callgrind), mostly malloc and free. A deeper subtree spills the
+/// array's contents to `deeper` (the stack's bottom part), so the order stays last in, first out.
 fn gather(bvh2: &Bvh2, i: u32, order: &mut Vec<u32>) {
-    let mut stack = vec![i];
-    while let Some(j) = stack.pop() {
+    const FIXED: usize = 16;
+    let mut stack = [0u32; FIXED];
+    stack[0] = i;
+    let mut len = 1;
+    let mut deeper: Vec<u32> = Vec::new();
+    loop {
+        let j = if len > 0 {
+            len -= 1;
+            stack[len]
+        } else {
+            match deeper.pop() {
+                Some(j) => j,
+                None => break,
+            }
+        };
         let nd = &bvh2.nodes[j as usize];
         if nd.prim_count > 0 {
             let f = nd.first_index as usize;
             order.extend_from_slice(&bvh2.primitive_indices[f..f + nd.prim_count as usize]);
         } else {
-            stack.push(nd.first_index + 1);
-            stack.push(nd.first_index);
+            if len + 2 > FIXED {
+                deeper.extend_from_slice(&stack[..len]);
+                len = 0;
+            }
+            stack[len] = nd.first_index + 1;
+            stack[len + 1] = nd.first_index;
+            len += 2;
         }
     }
 }
