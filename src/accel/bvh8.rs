@@ -248,6 +248,80 @@ unsafe fn hits_avx2(n: &Node8, r: &Pre8, tmax: f32) -> (u32, [f32; 8]) {
     (_mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(t0, t1)) as u32, tn)
 }
 
+/// The hit children (`mask`) as (child word, entry distance), nearest last, and their count:
+/// the order the traversal visits them in (nearest first; at equal distance the higher slot
+/// first). Insertion sort of ≤ 8 entries; any-hit keeps slot order (any hit ends the query;
+/// sorting cost it 30 % more instructions than the unsorted CWBVH loop on the card scene,
+/// callgrind).
+#[inline(always)]
+fn sorted_hits<const ANY: bool>(child: &[u32; 8], tn: &[f32; 8], mut mask: u32) -> ([(u32, f32); 8], usize) {
+    let mut hit = [(0u32, 0f32); 8];
+    let mut k = 0;
+    while mask != 0 {
+        let c = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        let e = (child[c], tn[c]);
+        let mut j = k;
+        while !ANY && j > 0 && hit[j - 1].1 < e.1 {
+            hit[j] = hit[j - 1];
+            j -= 1;
+        }
+        hit[j] = e;
+        k += 1;
+    }
+    (hit, k)
+}
+
+/// The visit order of two hit children in slots `c[0] < c[1]`: the order of [`sorted_hits`]
+/// without its loop (nearest first, at equal distance the higher slot; any-hit: the higher slot).
+#[inline(always)]
+fn nearest_first2<const ANY: bool>(tn: &[f32; 8], c: [usize; 2]) -> [usize; 2] {
+    if !ANY && tn[c[0]] < tn[c[1]] {
+        c
+    } else {
+        [c[1], c[0]]
+    }
+}
+
+/// The visit order of three hit children in slots `c[0] < c[1] < c[2]`, nearest first: the
+/// order of [`sorted_hits`] (at equal distance the higher slot first) from a three-element
+/// sorting network on integer keys, without branches (the insertion sort's inner loop
+/// mispredicted ≈ 1.2 times per incoherent ray, callgrind's branch simulation). Key: the entry
+/// distance's bits (non-negative and not NaN on a hit lane, so its bits order as the floats do;
+/// `+ 0.0` turns −0 into +0, which compare equal) above 7 − slot.
+#[inline(always)]
+fn nearest_first3(tn: &[f32; 8], c: [usize; 3]) -> [usize; 3] {
+    let key = |c: usize| (u64::from((tn[c] + 0.0).to_bits()) << 3) | (7 - c) as u64;
+    let (a, b, d) = (key(c[0]), key(c[1]), key(c[2]));
+    let (a, b) = (a.min(b), a.max(b));
+    let (b, d) = (b.min(d), b.max(d));
+    let (a, b) = (a.min(b), a.max(b));
+    [a, b, d].map(|k| 7 - (k & 7) as usize)
+}
+
+/// Prefetch a stacked entry's first four lines (a node: its 224 bytes; a leaf: its ≤ 108 bytes
+/// of data and what follows), requested when the node is left for its nearest child.
+#[inline(always)]
+fn prefetch_entry(nodes: &[Node8], tris: &LeafTris, e: u32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // The address is selected, not branched on (node or leaf is a coin toss on incoherent
+        // rays: the branch mispredicted 0.5 times per ray); four lines either way.
+        let node = nodes.as_ptr().wrapping_add(e as usize) as *const i8;
+        let leaf = tris.leaf_ptr((e & FIRST_MASK) as usize) as *const i8;
+        let p = if e & LEAF == 0 { node } else { leaf };
+        // SAFETY: prefetches never fault (and the addresses lie inside `nodes` / the leaf data).
+        unsafe {
+            for off in [0, 64, 128, 192] {
+                _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(off));
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (nodes, tris, e);
+}
+
 /// Traversal stack depth. A node pushes at most 7 entries, so this covers trees 36 levels deep
 /// (obvhs's own CWBVH traversal assumes 32 entries suffice); deeper answers exactly by brute force
 /// (the caller's fallback).
@@ -269,7 +343,7 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
     let mut best = None;
     // Uninitialised: zeroing 2 KB per ray cost ~150 instructions (a memset), more than a small
     // scene's whole traversal. Entries below `sp` are always written before they are read.
-    let mut stack = [MaybeUninit::<(u32, f32)>::uninit(); STACK];
+    let mut stack = [MaybeUninit::<(u32, f32)>::uninit(); STACK + 8];
     let mut sp = 0usize;
     // The entry being visited: a node index, or a leaf word (LEAF set). The root is node 0.
     let mut entry = 0u32;
@@ -298,7 +372,7 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
             }
         } else {
             let n = &nodes[entry as usize];
-            let (mut mask, tn) = if AVX {
+            let (mask, tn) = if AVX {
                 #[cfg(target_arch = "x86_64")]
                 {
                     // SAFETY: AVX is true only when the caller checked the CPU (see Accel::dispatch).
@@ -311,52 +385,60 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
             } else {
                 hits_scalar(n, &p, tmax)
             };
-            // Children hit (leaves and nodes alike), sorted by entry distance, nearest last
-            // (insertion sort of ≤ 8 entries): visit the nearest now, stack the rest.
-            let mut hit = [(0u32, 0f32); 8];
-            let mut k = 0;
-            while mask != 0 {
-                let c = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                let e = (n.child[c], tn[c]);
-                let mut j = k;
-                // Any-hit needs no order (any hit ends the query); sorting cost it 30 % more
-                // instructions than the unsorted CWBVH loop on the card scene (callgrind).
-                while !ANY && j > 0 && hit[j - 1].1 < e.1 {
-                    hit[j] = hit[j - 1];
-                    j -= 1;
+            // The mask without its lowest one and two set bits: how many children were hit,
+            // 0, 1, 2, 3 or more, without a population count (not in the AVX2 target features).
+            let m1 = mask & mask.wrapping_sub(1);
+            let m2 = m1 & m1.wrapping_sub(1);
+            if mask == 0 {
+                // Nothing hit: pop (below).
+            } else if m1 == 0 {
+                // One child hit (the commonest case): visit it, nothing to sort or stack.
+                entry = n.child[mask.trailing_zeros() as usize];
+                continue 'visit;
+            } else if m2 == 0 {
+                // Two children hit, slots c0 < c1: the order of `sorted_hits` without its loop
+                // (nearest first, at equal distance the higher slot; any-hit: c1 first).
+                let c0 = mask.trailing_zeros() as usize;
+                let c1 = m1.trailing_zeros() as usize;
+                let [near, far] = nearest_first2::<ANY>(&tn, [c0, c1]);
+                let far_entry = n.child[far];
+                prefetch_entry(nodes, tris, far_entry);
+                if sp + 1 > STACK {
+                    return Err(());
                 }
-                hit[j] = e;
-                k += 1;
-            }
-            // Software prefetch of the entries visited next when the nearest child's subtree is
-            // done, the second and third nearest: their lines are requested now (a node: its 224
-            // bytes, four lines; a leaf: its data's first two). Measured (README "Speed",
-            // traversal): +9 % incoherent and +5 % shadow rays per CPU second against no
-            // prefetch, coherent unchanged; prefetching every stacked entry was no better.
-            #[cfg(target_arch = "x86_64")]
-            for back in 2..=3.min(k) {
-                use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-                let e = hit[k - back].0;
-                // SAFETY: prefetches never fault (and the addresses lie inside `nodes` / the leaf data).
-                unsafe {
-                    if e & LEAF == 0 {
-                        let p = nodes.as_ptr().wrapping_add(e as usize) as *const i8;
-                        for off in [0, 64, 128, 192] {
-                            _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(off));
-                        }
-                    } else {
-                        let p = tris.leaf_ptr((e & FIRST_MASK) as usize) as *const i8;
-                        _mm_prefetch::<_MM_HINT_T0>(p);
-                        _mm_prefetch::<_MM_HINT_T0>(p.wrapping_add(64));
-                    }
+                stack[sp] = MaybeUninit::new((far_entry, tn[far]));
+                sp += 1;
+                entry = n.child[near];
+                continue 'visit;
+            } else if !ANY && m2 & (m2 - 1) == 0 {
+                // Three children hit: the general case's order without its branches.
+                let [s0, s1, s2] = nearest_first3(&tn, [mask.trailing_zeros() as usize, m1.trailing_zeros() as usize, m2.trailing_zeros() as usize]);
+                prefetch_entry(nodes, tris, n.child[s1]);
+                prefetch_entry(nodes, tris, n.child[s2]);
+                if sp + 2 > STACK {
+                    return Err(());
                 }
-            }
-            if k > 0 {
+                stack[sp] = MaybeUninit::new((n.child[s2], tn[s2]));
+                stack[sp + 1] = MaybeUninit::new((n.child[s1], tn[s1]));
+                sp += 2;
+                entry = n.child[s0];
+                continue 'visit;
+            } else {
+                // Four or more children hit (any-hit: three or more): visit the nearest now, stack
+                // the rest.
+                let (hit, k) = sorted_hits::<ANY>(&n.child, &tn, mask);
+                // Software prefetch of the entries visited next when the nearest child's subtree
+                // is done, the second and third nearest (see `prefetch_entry`). Measured (README
+                // "Speed", traversal): +9 % incoherent and +5 % shadow rays per CPU second against
+                // no prefetch, coherent unchanged; prefetching every stacked entry was no better.
+                prefetch_entry(nodes, tris, hit[k - 2].0);
+                prefetch_entry(nodes, tris, hit[k - 3].0);
                 if sp + k - 1 > STACK {
                     return Err(());
                 }
-                for (slot, &e) in stack[sp..sp + k - 1].iter_mut().zip(&hit[..k - 1]) {
+                // All eight written (the array has 8 spare entries): one fixed-size copy instead
+                // of a loop of k − 1; only the first k − 1 count.
+                for (slot, &e) in stack[sp..sp + 8].iter_mut().zip(&hit) {
                     *slot = MaybeUninit::new(e);
                 }
                 sp += k - 1;
@@ -377,5 +459,56 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
                 continue 'visit;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Visit order (slots, nearest first) of the hit children by the general case.
+    fn general_order<const ANY: bool>(tn: &[f32; 8], mask: u32) -> Vec<usize> {
+        let child = [0, 1, 2, 3, 4, 5, 6, 7];
+        let (hit, k) = sorted_hits::<ANY>(&child, tn, mask);
+        hit[..k].iter().rev().map(|e| e.0 as usize).collect()
+    }
+
+    /// The two- and three-child fast paths visit in the general case's order, ties (equal
+    /// distances, +0 against −0) included, on every mask of two and three slots.
+    #[test]
+    fn fast_paths_visit_in_the_general_order() {
+        let values = [0.0f32, -0.0, 1.0, 1.0 + f32::EPSILON, 2.5, f32::INFINITY, 1e-40];
+        let mut rng = 7u64;
+        let mut next = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (rng >> 33) as usize
+        };
+        let mut checked = 0;
+        for mask in 0u32..256 {
+            let bits: Vec<usize> = (0..8).filter(|c| mask & (1 << c) != 0).collect();
+            if !(2..=3).contains(&bits.len()) {
+                continue;
+            }
+            for _ in 0..200 {
+                let mut tn = [f32::NAN; 8];
+                for &c in &bits {
+                    tn[c] = values[next() % values.len()];
+                }
+                let want = general_order::<false>(&tn, mask);
+                let got = if bits.len() == 2 {
+                    assert_eq!(nearest_first2::<true>(&tn, [bits[0], bits[1]]).to_vec(), general_order::<true>(&tn, mask));
+                    nearest_first2::<false>(&tn, [bits[0], bits[1]]).to_vec()
+                } else {
+                    nearest_first3(&tn, [bits[0], bits[1], bits[2]]).to_vec()
+                };
+                assert_eq!(got, want, "mask {mask:#b}, tn {tn:?}");
+                // Any-hit: the highest slot first, then the stack pops the rest downwards.
+                let mut any = bits.clone();
+                any.reverse();
+                assert_eq!(general_order::<true>(&tn, mask), any);
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, (28 + 56) * 200);
     }
 }
