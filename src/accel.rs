@@ -162,6 +162,7 @@ fn safe_inv(x: f32) -> f32 {
     // branches mispredicted 1.2 times per incoherent ray, callgrind's branch simulation); the
     // same values: 1/x of either sign clamped on its own side, BIG for ±0 (and NaN).
     let inv = (1.0 / x).clamp(-BIG, BIG);
+    #[allow(clippy::double_comparisons)] // not `x != 0.0`: NaN must give BIG, as before
     if x < 0.0 || x > 0.0 {
         inv
     } else {

@@ -22,6 +22,13 @@
 //! re-tests each in leaf order (same bits as the portable path, which tests every triangle).
 //! When a node is left for its nearest child, the second and third nearest are prefetched.
 //!
+//! Node visit (session 7): the hit children are counted without a population count (0, 1, 2, 3
+//! or more); one child is visited at once, two and three are ordered without branches
+//! ([`nearest_first2`], [`nearest_first3`]: the insertion sort's order, ties included), more
+//! are insertion-sorted ([`sorted_hits`]) and pushed with one fixed-size copy. Same visit order,
+//! so the same answers as before; heavy scene, incoherent rays: 1145 → 968 instructions and
+//! 11.4 → 6.3 simulated branch mispredictions per ray (README "Speed", traversal).
+//!
 //! Box test: slabs with the ray's precomputed inverse direction, planes picked by the ray octant
 //! (so an empty slot, stored as an inverted box at ±∞, never hits), the exit distance widened by
 //! `1 + 2γ₃` (pbrt-v4 §6.8.2) exactly as the CWBVH test does. The scalar fallback computes the
