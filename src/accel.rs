@@ -15,8 +15,8 @@
 //!   culls a box the ray touches.
 //! - Speed: an 8-wide AVX2 node test (all eight quantised children at once) chosen at run time,
 //!   with a portable scalar fallback; triangle data is stored leaf by leaf in BVH order as
-//!   structure of arrays ([`leaf`]), each leaf tested on four lanes with the scalar test's exact
-//!   arithmetic, and the next children are prefetched.
+//!   structure of arrays ([`leaf`]), with a four-lane pre-test of each leaf before the exact
+//!   scalar test, and the next children are prefetched.
 //! - Scenes of at most 16 triangles (the card scenes) skip the tree: all triangles in one
 //!   eight-lane test ([`tiny`]), the same answers bit for bit.
 //!

@@ -18,9 +18,8 @@
 //! shared edge or vertex) another one may be returned (`tests/accel.rs` measures how often).
 //!
 //! Leaves: their triangles are stored leaf by leaf as structure of arrays (`super::leaf`); on
-//! the AVX2 path a four-lane test of the whole leaf with the scalar test's exact arithmetic
-//! decides every triangle at once, taken in leaf order (same bits as the portable path, which
-//! runs the scalar test on every triangle).
+//! the AVX2 path a four-lane pre-test of the whole leaf selects candidates and the scalar test
+//! re-tests each in leaf order (same bits as the portable path, which tests every triangle).
 //! When a node is left for its nearest child, the second and third nearest are prefetched.
 //!
 //! Node visit (session 7): the hit children are counted without a population count (0, 1, 2, 3
@@ -359,33 +358,22 @@ pub(super) fn traverse<const ANY: bool, const AVX: bool>(
         if entry & LEAF != 0 {
             let first = (entry & FIRST_MASK) as usize;
             let count = ((entry & !LEAF) >> COUNT_SHIFT) as usize;
+            // Candidate lanes: all of them on the portable path, those passing the four-lane
+            // pre-test otherwise (a superset of the hits, see `super::leaf`); the scalar test
+            // decides, in leaf order, so both paths return the same bits.
             let block = tris.block(first, count);
-            if AVX && cfg!(target_arch = "x86_64") {
-                // The exact four-lane test (see `super::leaf::hits_sse`), taken in leaf order.
-                #[cfg(target_arch = "x86_64")]
-                {
-                    let (mut hit, t, u, v) = super::leaf::hits_sse(block, count, &lr, tmax);
-                    while hit != 0 {
-                        let j = hit.trailing_zeros() as usize;
-                        hit &= hit - 1;
-                        if t[j] < tmax {
-                            tmax = t[j];
-                            best = Some((t[j], (first + j) as u32, u[j], v[j]));
-                            if ANY {
-                                return Ok(best);
-                            }
-                        }
-                    }
-                }
-            } else {
-                // The portable path: the scalar test on every triangle, in leaf order.
-                for j in 0..count {
-                    if let Some((t, u, v)) = intersect_tri(&super::leaf::lane(block, count, j), r.o, r.d, r.tmin, tmax) {
-                        tmax = t;
-                        best = Some((t, (first + j) as u32, u, v));
-                        if ANY {
-                            return Ok(best);
-                        }
+            #[cfg(target_arch = "x86_64")]
+            let mut cand = if AVX { super::leaf::candidates_sse(block, count, &lr, tmax) } else { (1u32 << count) - 1 };
+            #[cfg(not(target_arch = "x86_64"))]
+            let mut cand = (1u32 << count) - 1;
+            while cand != 0 {
+                let j = cand.trailing_zeros() as usize;
+                cand &= cand - 1;
+                if let Some((t, u, v)) = intersect_tri(&super::leaf::lane(block, count, j), r.o, r.d, r.tmin, tmax) {
+                    tmax = t;
+                    best = Some((t, (first + j) as u32, u, v));
+                    if ANY {
+                        return Ok(best);
                     }
                 }
             }

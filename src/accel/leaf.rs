@@ -1,6 +1,6 @@
 //! Leaf triangles stored leaf by leaf as structure of arrays, with the BVH-order → scene id map,
-//! and a four-lane SIMD test of a whole leaf (up to three triangles) with the exact scalar test's
-//! arithmetic. This replaces the 48-byte `TriData` per triangle (three padded `Vec3A`) plus the 4-byte
+//! and a four-lane SIMD pre-test of a whole leaf (up to three triangles) before the exact scalar
+//! test. This replaces the 48-byte `TriData` per triangle (three padded `Vec3A`) plus the 4-byte
 //! id map: 36 + 4 bytes per triangle.
 //!
 //! Why (issue 13, README "Speed"): the traversal visits a leaf and tested its triangles one after
@@ -20,15 +20,12 @@
 //! Exactness: the SIMD test computes exactly the scalar test's operations on each lane (the same
 //! products, sums and order as glam's SSE `cross` and `dot` without a global FMA target:
 //! `a.y·b.z − a.z·b.y` per cross component, `(x·x' + y·y') + z·z'` per dot, no fused
-//! multiply-add), its rounding-error rejection included ([`super::lanes::hits`]), so each lane's
-//! verdict and `t`, `u`, `v` bits are [`super::intersect_tri`]'s with the leaf's entry `tmax`.
-//! The traversal takes the hit lanes in leaf order, each only while its `t` is below the `tmax`
-//! the earlier ones left (the only part of the test that depends on `tmax`), so the returned bits
-//! and the tie order are those of the scalar loop by construction (`tests/traversal_equivalence.rs`
-//! checks the AVX2 and portable paths bit for bit; this module's `leaf_test_is_the_scalar_test`
-//! the lanes against the scalar test). Until session 7 the SIMD test only selected candidates
-//! (no `t_err` rejection) and the scalar test re-tested each: 968 → 927 instructions per
-//! incoherent and 713 → 615 per coherent ray on the heavy scene (README "Speed", traversal).
+//! multiply-add) and only *selects* candidates (lanes passing the `u`, `v`, `u + v` and
+//! `t ∈ [tmin, tmax)` tests). Each candidate is then tested again by [`super::intersect_tri`],
+//! in leaf order, with the current closest `t`. So the returned `t`, `u`, `v` bits and the tie
+//! order are those of the scalar loop by construction; the filter only has to never drop a
+//! triangle the scalar test accepts, which identical arithmetic guarantees (and
+//! `tests/traversal_equivalence.rs` checks the AVX2 and portable paths bit for bit).
 
 use super::bvh8::{self, Node8};
 use super::lanes;
@@ -144,7 +141,7 @@ impl LeafTris {
         self.data.as_ptr().wrapping_add(9 * first)
     }
 
-    /// The leaf `(first, count)`'s nine arrays plus [`PAD`] floats: what [`hits_sse`] and
+    /// The leaf `(first, count)`'s nine arrays plus [`PAD`] floats: what [`candidates_sse`] and
     /// [`lane`] read.
     #[inline(always)]
     pub(super) fn block(&self, first: usize, count: usize) -> &[f32] {
@@ -180,29 +177,21 @@ impl LeafRay {
     }
 }
 
-/// The leaf's triangles (bit j = triangle `first + j`) that [`super::intersect_tri`] accepts
-/// with this `tmax`, and their `t`, `u`, `v`: [`lanes::hits`] on four lanes, the scalar test's
-/// whole arithmetic, so the same verdicts and bits. Inlined into the AVX2 traversal it is
-/// VEX-encoded, with no FMA (Rust never contracts). The traversal then takes them in leaf order,
-/// each only if its `t` is below the `tmax` the earlier ones left — exactly the scalar loop
-/// (no other part of the test depends on `tmax`), without re-testing any triangle.
+/// Lanes of the leaf (bit j = triangle `first + j`) that pass Möller–Trumbore's `u`, `v`,
+/// `u + v` and `t ∈ [tmin, tmax)` tests, computed on four lanes at once with exactly the scalar
+/// test's arithmetic ([`super::lanes`]). A superset of the scalar hits: the scalar test decides.
+/// Inlined into the AVX2 traversal it is VEX-encoded, with no FMA (Rust never contracts).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub(super) fn hits_sse(block: &[f32], count: usize, r: &LeafRay, tmax: f32) -> (u32, [f32; 4], [f32; 4], [f32; 4]) {
-    use std::arch::x86_64::{_mm_loadu_ps, _mm_storeu_ps};
+pub(super) fn candidates_sse(block: &[f32], count: usize, r: &LeafRay, tmax: f32) -> u32 {
+    use std::arch::x86_64::_mm_loadu_ps;
     assert!(block.len() >= 8 * count + 4);
     let p = block.as_ptr();
     // SAFETY: SSE2 is part of the x86_64 baseline; every load reads 4 floats from offset
-    // k·count ≤ 8·count, inside `block` (asserted above; 9·count + PAD floats); the stores write
-    // four floats into four-float arrays.
+    // k·count ≤ 8·count, inside `block` (asserted above; 9·count + PAD floats).
     let ld = |k: usize| Sse4(unsafe { _mm_loadu_ps(p.add(k * count)) });
-    let st = |x: Sse4| {
-        let mut a = [0f32; 4];
-        unsafe { _mm_storeu_ps(a.as_mut_ptr(), x.0) };
-        a
-    };
-    let (m, t, u, v) = lanes::hits([ld(0), ld(1), ld(2)], [ld(3), ld(4), ld(5)], [ld(6), ld(7), ld(8)], r.o, r.d, r.tmin, Sse4::splat(tmax));
-    (m & ((1u32 << count) - 1), st(t), st(u), st(v))
+    let m = lanes::candidates([ld(0), ld(1), ld(2)], [ld(3), ld(4), ld(5)], [ld(6), ld(7), ld(8)], r.o, r.d, r.tmin, Sse4::splat(tmax));
+    m & ((1u32 << count) - 1)
 }
 
 #[cfg(test)]
@@ -258,11 +247,11 @@ mod tests {
         assert!(LeafTris::from_leaves([(0, 1)].into_iter(), vec![1 << 29], |_| tris[0]).is_none());
     }
 
-    /// The four-lane leaf test gives each lane the scalar test's verdict and `t`, `u`, `v` bits
-    /// (random rays, rays aimed at edges and vertices, at every leaf size, tmin and tmax).
+    /// The SIMD pre-test never drops a triangle the scalar test accepts (random rays, rays aimed
+    /// at edges and vertices, at every leaf size and tmax); and it selects few others.
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn leaf_test_is_the_scalar_test() {
+    fn pre_test_is_a_superset_of_the_scalar_hits() {
         let mut rng = Rng(5);
         let n = 3000;
         // Triangles sharing vertices in pairs (edge and vertex ties), on a 1/8 grid of coordinates.
@@ -275,7 +264,7 @@ mod tests {
             tris.push(TriData::new(a, c, d));
         }
         let lt = LeafTris::from_leaves(mixed_leaves(n).into_iter(), (0..n as u32).collect(), |i| tris[i as usize]).unwrap();
-        let mut hits = 0;
+        let (mut hits, mut extra) = (0, 0);
         for (first, count) in mixed_leaves(n) {
             for k in 0..40 {
                 let j = k % count;
@@ -292,29 +281,25 @@ mod tests {
                         v0 + a * t.e1 + b * t.e2
                     }
                 };
-                // From far away, or from (just behind) the target itself, where the test's
-                // rounding-error rejection decides (t ≈ 0).
-                let (o, d) = if k % 8 < 5 {
-                    let o = Vec3A::from(rng.v() * 20.0);
-                    (o, target - o)
-                } else {
-                    let d = Vec3A::from(rng.v());
-                    (target - d * [0.0, 1e-7, 1e-4][k % 8 - 5], d)
-                };
+                let o = Vec3A::from(rng.v() * 20.0);
+                let d = target - o;
                 let tmin = if k % 5 == 0 { 0.5 } else { 0.0 };
                 let tmax = if k % 3 == 0 { 1.0 } else { f32::INFINITY };
                 let lr = LeafRay::new(o, d, tmin);
-                let (m, tl, ul, vl) = hits_sse(lt.block(first, count), count, &lr, tmax);
+                let cand = candidates_sse(lt.block(first, count), count, &lr, tmax);
                 for jj in 0..count {
-                    let scalar = intersect_tri(&lt.in_leaf(first, count, jj), o, d, tmin, tmax);
-                    let lane = (m & (1 << jj) != 0).then(|| (tl[jj].to_bits(), ul[jj].to_bits(), vl[jj].to_bits()));
-                    assert_eq!(lane, scalar.map(|(t, u, v)| (t.to_bits(), u.to_bits(), v.to_bits())), "leaf ({first}, {count}) lane {jj}");
-                    hits += scalar.is_some() as usize;
+                    let scalar = intersect_tri(&lt.in_leaf(first, count, jj), o, d, tmin, tmax).is_some();
+                    let picked = cand & (1 << jj) != 0;
+                    assert!(!scalar || picked, "leaf ({first}, {count}) lane {jj}: scalar hit dropped by the pre-test");
+                    hits += scalar as usize;
+                    extra += (picked && !scalar) as usize;
                 }
             }
         }
-        // The inputs must produce hits (and misses: the vertex and edge targets).
+        // The inputs must produce hits, and the filter must filter (t_err rejections aside, the
+        // candidates are the hits).
         assert!(hits > 1000, "{hits} hits");
+        assert!(extra * 20 < hits, "{extra} candidates beyond {hits} hits");
     }
 
     #[test]

@@ -21,10 +21,9 @@
 //! monotonic, so the rounded corner products of the origin and inverse-direction ranges bound
 //! each lane's rounded product; see [`bounds_hits`]), so no lane skips a box its single-ray
 //! traversal would enter (with its `t` range at that point). Triangles: eight lanes against one
-//! triangle with the scalar test's whole arithmetic, its rounding-error rejection included
-//! ([`super::lanes::hits`]), decide each lane with its current closest `t` exactly as
-//! [`super::intersect_tri`] would (no lane is re-tested one by one since session 7) — so every
-//! lane gets the same `t`, `u`, `v` bits as [`super::Accel::intersect`] for that ray; only among triangles hit at
+//! triangle with the scalar test's arithmetic select candidates, and each candidate is decided by
+//! [`super::intersect_tri`] with that lane's current closest `t` — so every lane gets the same
+//! `t`, `u`, `v` bits as [`super::Accel::intersect`] for that ray; only among triangles hit at
 //! exactly the same `t` (shared edges, vertices) may the other visit order return another of
 //! them, as between the single-ray traversals (`tests/traversal_equivalence.rs`, `packets_*`).
 //! Any-hit answers are the single-ray ones.
@@ -43,7 +42,8 @@
 
 use super::bvh8::{Node8, COUNT_SHIFT, FIRST_MASK, LEAF};
 use super::leaf::LeafTris;
-use super::{safe_inv, Accel, Hit, NodeTest, Ray, Traversal, SLAB_WIDEN};
+use super::{intersect_tri, safe_inv, Accel, Hit, NodeTest, Ray, Traversal, SLAB_WIDEN};
+use glam::Vec3A;
 use crate::error::{Error, Result};
 use std::mem::MaybeUninit;
 
@@ -224,39 +224,30 @@ struct Group {
     bounds: Bounds,
 }
 
-/// A triangle's hits on a group's lanes: the lanes of `mask` that [`super::intersect_tri`]
-/// accepts (with each lane's current closest `t`), and their `t`, `u`, `v` — the scalar test's
-/// arithmetic on eight lanes ([`super::lanes::hits`]: the same bits and verdict), so no lane is
-/// re-tested one by one.
-type LaneHits = (u32, F8, F8, F8);
-
+/// Lanes of `mask` whose ray passes Möller–Trumbore's `u`, `v`, `u + v` and `t`-range tests on
+/// this triangle, with the scalar test's arithmetic ([`super::lanes`]: glam's SSE `cross` and
+/// `dot` order, no fused multiply-add); a superset of the scalar hits (the scalar test decides).
 #[inline(always)]
-fn tri_hits(tri: &super::TriData, g: &Group, mask: u32) -> LaneHits {
-    use super::lanes::{hits, Lanes};
+fn tri_candidates(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
+    use super::lanes::{candidates, Lanes};
     let s = F8::splat;
     let (v0, e1, e2) = (tri.v0, tri.e1, tri.e2);
-    let (m, t, u, v) = hits([s(v0.x), s(v0.y), s(v0.z)], [s(e1.x), s(e1.y), s(e1.z)], [s(e2.x), s(e2.y), s(e2.z)], g.o, g.d, g.tmin, g.tmax);
-    (m & mask, t, u, v)
+    candidates([s(v0.x), s(v0.y), s(v0.z)], [s(e1.x), s(e1.y), s(e1.z)], [s(e2.x), s(e2.y), s(e2.z)], g.o, g.d, g.tmin, g.tmax) & mask
 }
 
-/// [`tri_hits`] on AVX2 lanes: the same operations on each lane in the same order, so the same
-/// answers.
+/// [`tri_candidates`] on AVX2 lanes: the same operations on each lane in the same order, so the
+/// same candidates.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
-unsafe fn tri_hits_avx2(tri: &super::TriData, g: &Group, mask: u32) -> LaneHits {
-    use super::lanes::{hits, Avx8, Lanes};
-    use std::arch::x86_64::{_mm256_loadu_ps, _mm256_storeu_ps};
+unsafe fn tri_candidates_avx2(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
+    use super::lanes::{candidates, Avx8, Lanes};
+    use std::arch::x86_64::_mm256_loadu_ps;
     let s = Avx8::splat;
-    // SAFETY: each lane array is 8 f32s; unaligned loads and stores.
+    // SAFETY: each lane array is 8 f32s; unaligned loads.
     let ld = |a: &F8| Avx8(unsafe { _mm256_loadu_ps(a.as_ptr()) });
-    let st = |x: Avx8| {
-        let mut a = [0f32; LANES];
-        unsafe { _mm256_storeu_ps(a.as_mut_ptr(), x.0) };
-        a
-    };
     let (v0, e1, e2) = (tri.v0, tri.e1, tri.e2);
-    let (m, t, u, v) = hits(
+    let m = candidates(
         [s(v0.x), s(v0.y), s(v0.z)],
         [s(e1.x), s(e1.y), s(e1.z)],
         [s(e2.x), s(e2.y), s(e2.z)],
@@ -265,23 +256,23 @@ unsafe fn tri_hits_avx2(tri: &super::TriData, g: &Group, mask: u32) -> LaneHits 
         ld(&g.tmin),
         ld(&g.tmax),
     );
-    (m & mask, st(t), st(u), st(v))
+    m & mask
 }
 
 #[inline(always)]
-fn lane_hits<const AVX: bool>(tri: &super::TriData, g: &Group, mask: u32) -> LaneHits {
+fn candidates<const AVX: bool>(tri: &super::TriData, g: &Group, mask: u32) -> u32 {
     if AVX {
         #[cfg(target_arch = "x86_64")]
         {
             // SAFETY: AVX is true only inside `traverse_avx2` (CPU checked by the caller).
-            unsafe { tri_hits_avx2(tri, g, mask) }
+            unsafe { tri_candidates_avx2(tri, g, mask) }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
-            tri_hits(tri, g, mask)
+            tri_candidates(tri, g, mask)
         }
     } else {
-        tri_hits(tri, g, mask)
+        tri_candidates(tri, g, mask)
     }
 }
 
@@ -327,14 +318,19 @@ fn traverse<const ANY: bool, const AVX: bool>(
                 let g = &mut groups[gi];
                 for j in 0..count {
                     let tri = super::leaf::lane(block, count, j);
-                    let (mut hit, t, u, v) = lane_hits::<AVX>(&tri, g, g.live);
-                    while hit != 0 {
-                        let i = hit.trailing_zeros() as usize;
-                        hit &= hit - 1;
-                        g.tmax[i] = t[i];
-                        best[gi][i] = Some((t[i], (first + j) as u32, u[i], v[i]));
-                        if ANY {
-                            g.live &= !(1 << i);
+                    let mut cand = candidates::<AVX>(&tri, g, g.live);
+                    while cand != 0 {
+                        let i = cand.trailing_zeros() as usize;
+                        cand &= cand - 1;
+                        // The lane's ray exactly as the single-ray query sets it up (RayPre).
+                        let o = Vec3A::new(g.o[0][i], g.o[1][i], g.o[2][i]);
+                        let d = Vec3A::new(g.d[0][i], g.d[1][i], g.d[2][i]);
+                        if let Some((t, u, v)) = intersect_tri(&tri, o, d, g.tmin[i], g.tmax[i]) {
+                            g.tmax[i] = t;
+                            best[gi][i] = Some((t, (first + j) as u32, u, v));
+                            if ANY {
+                                g.live &= !(1 << i);
+                            }
                         }
                     }
                 }
