@@ -43,6 +43,7 @@ use obvhs::cwbvh::CwBvh;
 use obvhs::BvhBuildParams;
 
 mod build;
+pub use build::fix_mmap_threshold;
 mod bvh8;
 mod lanes;
 mod leaf;
@@ -554,8 +555,6 @@ impl Accel {
 
     fn build_inner(scene: &Scene, quality: BuildQuality, keep_cwbvh: bool) -> Result<Accel> {
         validate_scene(scene)?;
-        // Large freed blocks go back to the system from here on (peak memory, README "Speed").
-        build::fix_mmap_threshold();
         #[cfg(target_arch = "x86_64")]
         let node_test = if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             NodeTest::Avx2

@@ -60,8 +60,10 @@ pub struct LightSampler {
     pmf: Vec<f32>,
     /// Cumulative distribution (cdf[i] = Σ_{j<i} pmf[j]; len = entries + 1).
     cdf: Vec<f32>,
-    /// Per scene triangle: selection probability (0 when it is not a light).
-    triangle_pmf: Vec<f32>,
+    /// How many of the first entries are emissive triangles (they come first, in increasing
+    /// triangle order, so `pdf_triangle` finds one by binary search: no per-scene-triangle
+    /// table, whose 4 B/tri sat in the peak of large meshes with a few lights, README "Speed").
+    triangle_lights: usize,
     environment_pmf: f32,
     scene_radius: f32,
 }
@@ -162,16 +164,14 @@ impl LightSampler {
         if let Some(last) = cdf.last_mut() {
             *last = 1.0;
         }
-        let mut triangle_pmf = vec![0.0f32; scene.triangles.len()];
+        let triangle_lights = entries.iter().take_while(|e| matches!(e, LightRef::Triangle(_))).count();
         let mut environment_pmf = 0.0;
         for (e, &p) in entries.iter().zip(&pmf) {
-            match e {
-                LightRef::Triangle(t) => triangle_pmf[*t as usize] = p,
-                LightRef::Environment => environment_pmf = p,
-                LightRef::Punctual(_) => {}
+            if let LightRef::Environment = e {
+                environment_pmf = p;
             }
         }
-        LightSampler { entries, pmf, cdf, triangle_pmf, environment_pmf, scene_radius }
+        LightSampler { entries, pmf, cdf, triangle_lights, environment_pmf, scene_radius }
     }
 
     /// Number of lights in the distribution.
@@ -223,7 +223,11 @@ impl LightSampler {
     /// `from` to point `p_light` on emissive triangle `tri` (`n_light` its unit geometric
     /// normal). Zero when the triangle is not a light.
     pub fn pdf_triangle(&self, scene: &Scene, tri: u32, from: Vec3, p_light: Vec3, n_light: Vec3) -> f32 {
-        let pmf = self.triangle_pmf.get(tri as usize).copied().unwrap_or(0.0);
+        let found = self.entries[..self.triangle_lights].binary_search_by_key(&tri, |e| match e {
+            LightRef::Triangle(t) => *t,
+            _ => u32::MAX, // not reached: the first `triangle_lights` entries are triangles
+        });
+        let pmf = found.map_or(0.0, |i| self.pmf[i]);
         if pmf == 0.0 {
             return 0.0;
         }

@@ -485,18 +485,18 @@ fn gather(bvh2: &Bvh2, i: u32, order: &mut Vec<u32>) {
 const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
 
 /// Blocks of this many bytes or more get their own mapping (see [`fix_mmap_threshold`]).
-pub(super) const MMAP_THRESHOLD_BYTES: usize = 1 << 20;
+pub const MMAP_THRESHOLD_BYTES: usize = 1 << 20;
 
-/// Fix glibc's mmap threshold at [`MMAP_THRESHOLD_BYTES`] before a build (once per process is
-/// enough; again is harmless). By default the threshold is dynamic: each freed mapped block
-/// raises it to that block's size (up to 32 MB), and the trim threshold to twice that, so after
-/// the chunk builds free their PLOC scratch every later block below 32 MB came from the arenas,
-/// and a zeroed one (`vec![0.0; n]`, e.g. the light sampler's 4 B per triangle) was written
-/// there instead of being a fresh, untouched mapping: 1e6-triangle GLB peak 99.3 → 95.0 MB.
-/// Fixed, the build's large scratch blocks are mapped and returned at `free` as well. Blocks
-/// of a megabyte or more are few outside the builds and the image buffers. Other allocators:
-/// no-op.
-pub(super) fn fix_mmap_threshold() {
+/// Fix glibc's mmap threshold at [`MMAP_THRESHOLD_BYTES`] for the whole process: an
+/// application's choice, so the `tiltlens` command calls it at its start and the library never
+/// does. By default the threshold is dynamic: each freed mapped block raises it to that block's
+/// size (up to 32 MB), and the trim threshold to twice that, so after the chunk builds free
+/// their PLOC scratch every later block below 32 MB came from the arenas, and a zeroed one was
+/// written there instead of being a fresh, untouched mapping. Fixed, the build's large scratch
+/// blocks are mapped and returned at `free`: 1e6-triangle GLB peak 99.0 → 95.0 MB, for ≈ 0.1 s
+/// more system time (page faults) per 1e6-triangle build (README "Speed", memory). Other
+/// allocators: no-op.
+pub fn fix_mmap_threshold() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
         extern "C" {
