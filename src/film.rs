@@ -219,36 +219,13 @@ pub struct Film {
     pub pixels: Vec<PixelAccum>,
 }
 
-/// `n` default accumulators from zeroed memory: a large film's pages are then the kernel's fresh
-/// zero pages, touched first by the render threads row by row, instead of being written on the
-/// calling thread before the render starts (`vec![default; n]` wrote 1.4 GB on one thread per
-/// full-resolution frame, ≈ 0.5 s of the stack's serial time; README "Speed").
-fn zeroed_pixels(n: usize) -> Vec<PixelAccum> {
-    let Ok(layout) = std::alloc::Layout::array::<PixelAccum>(n) else {
-        return vec![PixelAccum::default(); n]; // not reached: the film limit is far below
-    };
-    if layout.size() == 0 {
-        return Vec::new();
-    }
-    // SAFETY: `layout` is non-empty; `PixelAccum` holds only u64 and f64 fields, whose all-zero
-    // bits are 0 and +0.0, i.e. `PixelAccum::default()` (test `zeroed_film_is_the_default_film`),
-    // and the vector takes the allocation with the layout `Vec` itself uses for `n` elements.
-    unsafe {
-        let ptr = std::alloc::alloc_zeroed(layout) as *mut PixelAccum;
-        if ptr.is_null() {
-            std::alloc::handle_alloc_error(layout);
-        }
-        Vec::from_raw_parts(ptr, n, n)
-    }
-}
-
 fn to_f32(v: f64) -> f32 {
     v as f32
 }
 
 impl Film {
     pub fn new(width: u32, height: u32) -> Self {
-        Film { width, height, pixels: zeroed_pixels(width as usize * height as usize) }
+        Film { width, height, pixels: vec![PixelAccum::default(); width as usize * height as usize] }
     }
 
     fn idx(&self, col: u32, row: u32) -> usize {
@@ -374,21 +351,5 @@ impl Film {
             })
             .sum();
         (sum / n).sqrt()
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{Film, PixelAccum};
-
-    /// The film from zeroed memory holds exactly default accumulators (Debug shows every field,
-    /// −0.0 apart from +0.0): a field whose default is not all-zero bits would fail here.
-    #[test]
-    fn zeroed_film_is_the_default_film() {
-        let want = format!("{:?}", PixelAccum::default());
-        let film = Film::new(7, 3);
-        assert_eq!(film.pixels.len(), 21);
-        assert!(film.pixels.iter().all(|p| format!("{p:?}") == want));
-        assert!(Film::new(0, 5).pixels.is_empty());
     }
 }
