@@ -267,16 +267,24 @@ fn sorted_hits<const ANY: bool>(child: &[u32; 8], tn: &[f32; 8], mut mask: u32) 
     while mask != 0 {
         let c = mask.trailing_zeros() as usize;
         mask &= mask - 1;
-        let e = (child[c], tn[c]);
-        let mut j = k;
-        while !ANY && j > 0 && hit[j - 1].1 < e.1 {
-            hit[j] = hit[j - 1];
-            j -= 1;
-        }
-        hit[j] = e;
+        insert_nearest_last::<ANY, _>(&mut hit, k, (child[c], tn[c]), |h| h.1);
         k += 1;
     }
     (hit, k)
+}
+
+/// Insert `e` into the `k` sorted entries of `hit` so that they stay sorted by entry distance
+/// `t`, nearest last (the stack's pop order; ties keep slot order); any-hit walks keep slot
+/// order. Shared by the single-ray and the packet walks (their entries differ: the packet's
+/// carry group masks).
+#[inline(always)]
+pub(super) fn insert_nearest_last<const ANY: bool, T: Copy>(hit: &mut [T; 8], k: usize, e: T, t: impl Fn(&T) -> f32) {
+    let mut j = k;
+    while !ANY && j > 0 && t(&hit[j - 1]) < t(&e) {
+        hit[j] = hit[j - 1];
+        j -= 1;
+    }
+    hit[j] = e;
 }
 
 /// The visit order of two hit children in slots `c[0] < c[1]`: the order of [`sorted_hits`]

@@ -40,7 +40,7 @@
 //! light: the interval bounds then cover far more of the tree than the rays do); and a
 //! traversal-stack overflow.
 
-use super::bvh8::{Node8, COUNT_SHIFT, FIRST_MASK, LEAF};
+use super::bvh8::{insert_nearest_last, Node8, COUNT_SHIFT, FIRST_MASK, LEAF};
 use super::leaf::LeafTris;
 use super::{intersect_tri, safe_inv, Accel, Hit, NodeTest, Ray, Traversal, SLAB_WIDEN};
 use glam::Vec3A;
@@ -389,13 +389,7 @@ fn traverse<const ANY: bool, const AVX: bool>(
                 if cg[c] == 0 {
                     continue;
                 }
-                let e = (n.child[c], tn[c], cg[c]);
-                let mut j = k;
-                while !ANY && j > 0 && hit[j - 1].1 < e.1 {
-                    hit[j] = hit[j - 1];
-                    j -= 1;
-                }
-                hit[j] = e;
+                insert_nearest_last::<ANY, _>(&mut hit, k, (n.child[c], tn[c], cg[c]), |h| h.1);
                 k += 1;
             }
             if k > 0 {
