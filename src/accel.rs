@@ -43,7 +43,6 @@ use obvhs::cwbvh::CwBvh;
 use obvhs::BvhBuildParams;
 
 mod build;
-pub use build::fix_mmap_threshold;
 mod bvh8;
 mod lanes;
 mod leaf;

@@ -318,8 +318,6 @@ fn error_report(e: &anyhow::Error) -> String {
 }
 
 fn main() {
-    // Large blocks get their own mappings, returned at free (peak memory of big meshes).
-    tiltlens::accel::fix_mmap_threshold();
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         eprintln!("tiltlens: error: {}", error_report(&e));

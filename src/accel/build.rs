@@ -89,6 +89,8 @@ fn build_bvh8_costed(scene: &Scene, mut kept: Vec<u32>, params: &BvhBuildParams)
         let b = bvh2.nodes[0].aabb();
         boxes.push(TriBox { lo: b.min.into(), hi: b.max.into() });
         tops.push(collapse_chunk_below_top(bvh2, range.start, &mut nodes, &mut kept[range], max_leaf, &mut words, &mut word_costs));
+        // The chunk's PLOC scratch is free now: hand it back before the next chunk's.
+        release_freed_memory();
     }
     let top = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
         params.ploc_search_distance,
@@ -480,40 +482,15 @@ fn gather(bvh2: &Bvh2, i: u32, order: &mut Vec<u32>) {
     }
 }
 
-/// glibc's `mallopt` parameter number of the mmap threshold (`M_MMAP_THRESHOLD`, malloc.h).
-#[cfg(all(target_os = "linux", target_env = "gnu"))]
-const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
-
-/// Blocks of this many bytes or more get their own mapping (see [`fix_mmap_threshold`]).
-pub const MMAP_THRESHOLD_BYTES: usize = 1 << 20;
-
-/// Fix glibc's mmap threshold at [`MMAP_THRESHOLD_BYTES`] for the whole process: an
-/// application's choice, so the `tiltlens` command calls it at its start and the library never
-/// does. By default the threshold is dynamic: each freed mapped block raises it to that block's
-/// size (up to 32 MB), and the trim threshold to twice that, so after the chunk builds free
-/// their PLOC scratch every later block below 32 MB came from the arenas, and a zeroed one was
-/// written there instead of being a fresh, untouched mapping. Fixed, the build's large scratch
-/// blocks are mapped and returned at `free`: 1e6-triangle GLB peak 99.0 → 95.0 MB, for ≈ 0.1 s
-/// more system time (page faults) per 1e6-triangle build (README "Speed", memory). Other
-/// allocators: no-op.
-pub fn fix_mmap_threshold() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        extern "C" {
-            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
-        }
-        // SAFETY: glibc's mallopt takes no pointers and may be called at any time.
-        unsafe {
-            mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES as std::ffi::c_int);
-        }
-    }
-}
-
-/// Hand the heap memory freed by the chunk builds back to the system before the triangle data
-/// (48 bytes per triangle) is allocated: glibc keeps freed blocks below its (dynamic, up to
-/// 32 MB) mmap threshold resident in its arenas, the rayon workers' ones included, so one
-/// chunk's PLOC scratch stayed in the process's peak (≈ 15 bytes per triangle at 1e7, README
-/// "Speed"). `malloc_trim(0)` returns the free pages of every arena. Other allocators: no-op.
+/// Hand the heap memory freed by a chunk build back to the system before the next chunk's
+/// scratch (and, after the last, the triangle data: 48 bytes per triangle) is allocated: glibc
+/// keeps freed blocks below its dynamic mmap threshold (up to 32 MB; each freed mapped block
+/// raises it) resident in its arenas, the rayon workers' ones included, so a chunk's PLOC
+/// scratch stayed in the process's peak (≈ 15 bytes per triangle at 1e7, README "Speed").
+/// `malloc_trim(0)` returns the free pages of every arena and leaves the allocator's settings
+/// alone (session 7 fixed the mmap threshold at 1 MiB for the whole process instead: the same
+/// peak, but every later block of 1 MiB or more was then mapped and unmapped, page faults and
+/// TLB shootdowns in the sweeps and the fusion). Other allocators: no-op.
 pub(super) fn release_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

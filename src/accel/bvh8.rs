@@ -201,8 +201,11 @@ struct Pre8 {
 impl Pre8 {
     #[inline(always)]
     fn new(r: &RayPre) -> Pre8 {
-        let near = [0, 1, 2].map(|k| if r.neg[k] { 3 + k } else { k });
-        Pre8 { o: [r.o.x, r.o.y, r.o.z], inv: r.inv, near, far: near.map(|i| (i + 3) % 6), tmin: r.tmin }
+        // Written out: `array::map` here stayed an out-of-line call with bounds checks.
+        let plane = |k: usize| if r.neg[k] { 3 + k } else { k };
+        let near = [plane(0), plane(1), plane(2)];
+        let far = [(near[0] + 3) % 6, (near[1] + 3) % 6, (near[2] + 3) % 6];
+        Pre8 { o: [r.o.x, r.o.y, r.o.z], inv: r.inv, near, far, tmin: r.tmin }
     }
 }
 

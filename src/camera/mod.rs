@@ -630,9 +630,12 @@ fn line_into_scene_lanes<L: F64Lanes>(x: [L; 4], e: [L; 3], axis: DVec3) -> ([L;
     // direction as a NaN (inf · 0), which every caller rejects with its finiteness test.
     let ok = along.abs().gt(L::splat(1e-300));
     let flip = along.gt(L::splat(0.0));
-    let d = d.map(|c| L::select(flip, c.neg(), c));
+    // Written out, not `array::map`: its closure body would be compiled inside core's generic
+    // `try_map`, without the AVX2 caller's target features, and reached by a call (perf: 9 % of
+    // a card frame in out-of-line `_mm256_xor_pd`/`_mm256_blendv_pd`).
+    let d = [L::select(flip, d[0].neg(), d[0]), L::select(flip, d[1].neg(), d[1]), L::select(flip, d[2].neg(), d[2])];
     let recip = L::splat(1.0).div(L::dot(d, d).sqrt());
-    (d.map(|c| c.mul(recip)), ok)
+    ([d[0].mul(recip), d[1].mul(recip), d[2].mul(recip)], ok)
 }
 
 /// `o + a·s + b·t` per component, in glam's order ((o + a s) + b t): the camera's affine maps.
