@@ -228,6 +228,16 @@ impl Film {
         Film { width, height, pixels: vec![PixelAccum::default(); width as usize * height as usize] }
     }
 
+    /// Empty the film for a `width x height` image of the same pixel count (panics otherwise:
+    /// the caller checks), rows in parallel on the current rayon pool: [`Film::new`]'s state
+    /// without a new allocation.
+    pub fn reset(&mut self, width: u32, height: u32) {
+        assert_eq!(self.pixels.len(), width as usize * height as usize, "Film::reset: pixel count");
+        use rayon::prelude::*;
+        self.pixels.par_chunks_mut(width.max(1) as usize).for_each(|row| row.fill(PixelAccum::default()));
+        (self.width, self.height) = (width, height);
+    }
+
     fn idx(&self, col: u32, row: u32) -> usize {
         row as usize * self.width as usize + col as usize
     }

@@ -13,7 +13,7 @@ use crate::integrator::Integrator;
 use crate::output::{write_exr_layers, write_json, write_png_preview, ExrLayers, Layer};
 use crate::raster::Image;
 use crate::scene::photometry::{auto_exposure, scaled_image, Exposure};
-use crate::render::{render_with, RenderResult};
+use crate::render::RenderResult;
 use crate::settings::{OverrideNames, RenderConfig, RenderOverrides};
 use crate::scene::Scene;
 use serde_json::{json, Value};
@@ -29,6 +29,11 @@ pub(crate) fn accel_ray(r: &CameraRay) -> Ray {
 /// Render `scene` (whose BVH is `accel`) through `camera` with `config` (validated here), with a
 /// progress bar on stderr when `progress`. `config.output` is not used: the caller writes.
 pub fn render_scene(scene: &Scene, accel: &Accel, camera: &PupilCamera, config: &RenderConfig, progress: bool) -> Result<RenderResult> {
+    render_scene_into(None, scene, accel, camera, config, progress)
+}
+
+/// [`render_scene`] into the film of an earlier render ([`crate::render::render_into`]).
+pub fn render_scene_into(film: Option<crate::film::Film>, scene: &Scene, accel: &Accel, camera: &PupilCamera, config: &RenderConfig, progress: bool) -> Result<RenderResult> {
     config.validate()?;
     let integrator = Integrator::new(scene, accel, config.integrator);
     // The camera's depth probe (through-focus diffraction): the first surface the chief ray
@@ -36,7 +41,7 @@ pub fn render_scene(scene: &Scene, accel: &Accel, camera: &PupilCamera, config: 
     let probe = |o: glam::DVec3, d: glam::DVec3| integrator.first_visible_distance(&Ray::new(o.as_vec3(), d.as_vec3())).map(|t| t as f64);
     // The integrator itself, not a closure around it: its `li` is then inlined into the render
     // loop (crate::render::SampleLi), `integrator.li(&accel_ray(ray), ..)` as before.
-    render_with(camera, &config.driver, progress, &integrator, probe)
+    crate::render::render_into(film, camera, &config.driver, progress, &integrator, probe)
 }
 
 /// What `tiltlens render` is asked to do ([`render_file`]).

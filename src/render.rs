@@ -170,6 +170,18 @@ where
     L: SampleLi + ?Sized,
     P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
 {
+    render_into(None, camera, opts, progress, li, probe)
+}
+
+/// [`render_with`] into a film of an earlier render (`recycled`), reset to empty when it has
+/// the camera's pixel count (else a new film is made): a sweep renders every frame into one
+/// allocation instead of mapping, faulting in and unmapping 1.4 GB per full-resolution frame.
+/// The image is the same bits either way (the reset film is the new film's state).
+pub fn render_into<L, P>(recycled: Option<Film>, camera: &PupilCamera, opts: &DriverConfig, progress: bool, li: &L, probe: P) -> Result<RenderResult>
+where
+    L: SampleLi + ?Sized,
+    P: Fn(glam::DVec3, glam::DVec3) -> Option<f64> + Sync,
+{
     opts.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads.unwrap_or(0))
@@ -177,7 +189,13 @@ where
         .map_err(|e| Error::invalid("render.threads", format!("{:?}", opts.threads), format!("cannot start the thread pool: {e}")))?;
     let (w, h) = (camera.grid().width_px, camera.grid().height_px);
     crate::limits::check_film("camera.sensor (film)", w, h)?;
-    let mut film = Film::new(w, h);
+    let mut film = match recycled {
+        Some(mut f) if f.pixels.len() == w as usize * h as usize => {
+            pool.install(|| f.reset(w, h));
+            f
+        }
+        _ => Film::new(w, h),
+    };
     let adaptive = opts.time_budget_s.is_some() || opts.target_relative_error.is_some();
     let schedule = pass_schedule(opts.spp, adaptive);
     let bar = progress_bar(progress, opts.spp as u64 * h as u64);

@@ -6,7 +6,7 @@ use glam::DMat4;
 use tiltlens::camera::{CameraRay, PupilCamera, Radiometry};
 use tiltlens::film::PathSample;
 use tiltlens::optics::{LensPose, PupilLens, Rotation, SensorPose};
-use tiltlens::render::{pass_schedule, render, StopReason};
+use tiltlens::render::{pass_schedule, render, render_into, StopReason};
 use tiltlens::settings::DriverConfig;
 use tiltlens::sampler::{PixelSampler, SamplerKind};
 use tiltlens::sensor_grid::SensorGrid;
@@ -71,6 +71,26 @@ fn bit_identical_for_any_thread_count() {
     // A different seed changes the image.
     let c = render(&cam, &DriverConfig { spp: 16, seed: 10, threads: Some(2), ..Default::default() }, false, procedural).unwrap();
     assert!(bits(&c) != reference);
+}
+
+#[test]
+fn a_recycled_film_gives_the_fresh_film_image() {
+    // A sweep renders each frame into the previous frame's film (render_into): the reset film
+    // must leave no trace of the earlier image, and a film of another size is not reused.
+    let cam = camera(23, 17, 0.8, 6.0, Radiometry::Irradiance);
+    let opts = DriverConfig { spp: 8, seed: 3, threads: Some(2), ..Default::default() };
+    let fresh = render(&cam, &opts, false, procedural).unwrap().film;
+    let earlier = render(&camera(23, 17, 0.8, -4.0, Radiometry::Radiance), &DriverConfig { spp: 5, seed: 8, ..opts.clone() }, false, noisy).unwrap().film;
+    assert!(earlier != fresh, "the earlier film must differ for the test to mean anything");
+    let again = render_into(Some(earlier), &cam, &opts, false, &procedural, |_, _| None).unwrap().film;
+    assert!(again == fresh, "a recycled film changed the image");
+    // The same pixel count in another shape is reused and reshaped; another count is replaced.
+    for (w, h) in [(17, 23), (20, 17)] {
+        let other = render(&camera(w, h, 0.8, 0.0, Radiometry::Radiance), &opts, false, noisy).unwrap().film;
+        let again = render_into(Some(other), &cam, &opts, false, &procedural, |_, _| None).unwrap().film;
+        assert_eq!((again.width, again.height), (23, 17));
+        assert!(again == fresh, "a {w} x {h} film changed the image");
+    }
 }
 
 #[test]

@@ -15,7 +15,7 @@ use crate::dataset;
 use crate::error::{Error, Result};
 use crate::output::{write_exr_layers, write_json, Layer};
 use crate::raster::Image;
-use crate::pipeline::{render_scene, render_summary};
+use crate::pipeline::{render_scene_into, render_summary};
 use crate::scene::description::load_scene_file;
 use crate::settings::RenderOverrides;
 use serde::{Deserialize, Serialize};
@@ -206,6 +206,8 @@ struct Writes {
     pending: Option<(WritePhase, std::thread::JoinHandle<Result<Written>>)>,
     /// Contact-sheet cells of the frames written by this run.
     cells: BTreeMap<usize, (SheetLayout, Image)>,
+    /// The last render's film, once its layers are out: the next image renders into it.
+    spare_film: Option<crate::film::Film>,
 }
 
 impl Writes {
@@ -242,19 +244,19 @@ fn render_image(
     // An old sidecar must not survive beside a half-replaced image: without it the image counts
     // as missing until the new EXR (written last) is in place.
     remove_if_present(&exr.with_extension("json"))?;
-    let result = render_scene(scene, accel, &camera, job.render, progress)?;
+    let result = render_scene_into(writes.spare_film.take(), scene, accel, &camera, job.render, progress)?;
     m.add_to(render_phase(phases));
     writes.wait(phases)?;
     let m = Mark::now();
     let side = sidecar(plan, job.what, job.cam, job.render, &result);
     let layers = crate::output::ExrLayers::from_film(&result.film, &[Layer::Depth, Layer::Variance]);
-    let (png_scale, cell, film) = (plan.png_scale(), job.cell, result.film);
+    let (png_scale, cell) = (plan.png_scale(), job.cell);
+    // The film (1.4 GB at full size) is kept for the next image, not freed and made again.
+    writes.spare_film = Some(result.film);
     let exr_shown = exr.clone();
     let handle = std::thread::Builder::new()
         .name("sweep-writer".into())
         .spawn(move || -> Result<Written> {
-            // The film (1.4 GB at full size) is freed here, not on the rendering thread.
-            drop(film);
             crate::output::write_png_preview(&exr.with_extension("png"), &layers.rgb, png_scale)?;
             write_json(&exr.with_extension("json"), &side)?;
             write_exr_layers(&exr, &layers)?;
@@ -625,6 +627,8 @@ impl Run<'_> {
             let job = ImageJob { cam: &cam, render: &render, exr: out_dir.join("reference_pinhole.exr"), what, cell: None };
             let phases = (&mut self.report.phases, (|p| &mut p.pinhole_render) as fn(&mut PhaseTimes) -> &mut PhaseTime, WritePhase::Pinhole);
             render_image(plan, self.scene, acc, job, !opts.quiet, phases, &mut self.writes)?;
+            // The last render of the run: its film goes now.
+            self.writes.spare_film = None;
             self.eta.pinhole_left = false;
             self.report.pinhole_rendered = true;
             say(opts, format!("pinhole reference done in {:.1} s; {}", t0.elapsed().as_secs_f64(), self.eta.say()));
