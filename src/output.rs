@@ -10,8 +10,9 @@
 //! `software` header attribute ("tiltlens VERSION"), which [`check_overwrite`] uses to tell our
 //! outputs from files a render must not replace.
 //!
-//! **EXR** (via the `exr` crate): one single-part scan-line image, ZIP-compressed (lossless),
-//! every channel float32 linear. Channel names:
+//! **EXR**: one single-part scan-line image, ZIP-compressed (lossless), every channel float32
+//! linear; the `exr` crate writes the header and chunk table, [`exr_zip`] the blocks (a faster
+//! deflate than the crate's own) and the crate reads them back. Channel names:
 //! - `R`, `G`, `B`: the rendered image (linear Rec.709);
 //! - `Z`: mean first-hit depth in mm along the camera ray (the OpenEXR name for depth; +∞ where
 //!   no sample hit);
@@ -28,6 +29,8 @@ use crate::raster::Image;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
+
+mod exr_zip;
 
 /// Optional EXR layers beyond RGB.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -285,9 +288,15 @@ fn check_planes<'a>(path: &Path, width: u32, height: u32, lens: impl Iterator<It
     Ok(())
 }
 
-/// [`write_exr_channels`] with the channels' values handed over (the encoder takes them as they
-/// are: no copy of an image's planes, 38 MB each at 3380 x 2800).
+/// [`write_exr_channels`] with the channels' values handed over (the header is built from them
+/// as they are: no copy of an image's planes, 38 MB each at 3380 x 2800).
+///
+/// The `exr` crate makes the header (channels sorted by name, ZIP, 16 lines a block, increasing
+/// line order, our `software` attribute) and frames the chunks; the blocks are packed and
+/// deflated by [`exr_zip`] (a faster zlib level than the crate's, see there).
 fn write_exr_planes(path: &Path, width: u32, height: u32, channels: Vec<(&str, Vec<f32>)>) -> Result<()> {
+    use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
+    use exr::block::writer::ChunksWriter;
     use exr::prelude as x;
     use exr::prelude::traits::WritableImage;
     check_planes(path, width, height, channels.iter().map(|(n, d)| (*n, d.len())))?;
@@ -303,11 +312,39 @@ fn write_exr_planes(path: &Path, width: u32, height: u32, channels: Vec<(&str, V
         x::AnyChannels::sort(x::SmallVec::from_vec(list)),
     );
     let image = x::Image::from_layer(layer);
-    write_atomic(path, |out| {
-        image
-            .write()
-            .to_buffered(SeekWrap(out))
-            .map_err(|e| Error::parse(path, format!("EXR encoding failed: {e}")))
+    let headers = image.write().infer_meta_data();
+    let encoding_failed = |e: exr::error::Error| Error::parse(path, format!("EXR encoding failed: {e}"));
+    // The planes in the header's channel order (the sorted order above).
+    let planes: Vec<&[f32]> = image
+        .layer_data
+        .channel_data
+        .list
+        .iter()
+        .map(|c| match &c.sample_data {
+            x::FlatSamples::F32(v) => Ok(v.as_slice()),
+            _ => Err(Error::parse(path, "EXR encoding failed: a channel is not float32")),
+        })
+        .collect::<Result<_>>()?;
+    let header = &headers[0];
+    if header.compression != x::Compression::ZIP16 || header.compression.scan_lines_per_block() != exr_zip::LINES_PER_BLOCK {
+        return Err(Error::parse(path, format!("EXR encoding failed: the header's compression is {}, the writer packs ZIP blocks", header.compression)));
+    }
+    let y_origin = header.own_attributes.layer_position.y();
+    let (w, h) = (width as usize, height as usize);
+    write_atomic(path, move |out| {
+        exr::block::writer::write_chunks_with(SeekWrap(out), headers, true, |_meta, chunks| {
+            let mut compressor = exr_zip::BlockCompressor::new();
+            for (index, y0) in (0..h).step_by(exr_zip::LINES_PER_BLOCK).enumerate() {
+                let y1 = (y0 + exr_zip::LINES_PER_BLOCK).min(h);
+                let compressed_pixels_le = compressor.block(&planes, w, y0, y1);
+                // y0 < height <= i32::MAX pixels (checked by the header above).
+                let y_coordinate = y_origin + y0 as i32;
+                let block = CompressedBlock::ScanLine(CompressedScanLineBlock { y_coordinate, compressed_pixels_le });
+                chunks.write_chunk(index, Chunk { layer_index: 0, compressed_block: block })?;
+            }
+            Ok(())
+        })
+        .map_err(encoding_failed)
     })
 }
 
