@@ -337,7 +337,7 @@ fn write_exr_planes(path: &Path, width: u32, height: u32, channels: Vec<(&str, V
             for (index, y0) in (0..h).step_by(exr_zip::LINES_PER_BLOCK).enumerate() {
                 let y1 = (y0 + exr_zip::LINES_PER_BLOCK).min(h);
                 let compressed_pixels_le = compressor.block(&planes, w, y0, y1);
-                // y0 < height <= i32::MAX pixels (checked by the header above).
+                // y0 < height <= i32::MAX / 2: write_chunks_with validated the data window first.
                 let y_coordinate = y_origin + y0 as i32;
                 let block = CompressedBlock::ScanLine(CompressedScanLineBlock { y_coordinate, compressed_pixels_le });
                 chunks.write_chunk(index, Chunk { layer_index: 0, compressed_block: block })?;
