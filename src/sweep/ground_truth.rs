@@ -21,7 +21,7 @@ use crate::integrator::first_visible_distance;
 use crate::scene::Scene;
 use crate::dataset::{COC_MISS, DEPTH_MISS};
 use crate::error::Result;
-use crate::optics::imaging::{chief_ray_for_sensor_point, collineation, pupil_centres};
+use crate::optics::imaging::{chief_ray_for_sensor_point, collineation, direction_map, pupil_centres};
 use crate::optics::{LensPose, SensorPose};
 use crate::camera::desc::CameraDesc;
 use glam::DVec3;
@@ -134,8 +134,71 @@ pub fn exit_pupil_rim(desc: &CameraDesc, pose: &LensPose) -> Vec<DVec3> {
 /// Compute the ground truth of a camera pose against a scene and its BVH. The depth is that of
 /// the first surface the camera sees: alpha-masked texels are passed as the renderer's camera
 /// rays pass them ([`crate::integrator::Integrator::first_visible_distance`], the through-focus probe's rule), so
-/// the layer agrees with the frames' own `Z`.
+/// the layer agrees with the frames' own `Z`. The row loop runs in the widest copy the CPU has
+/// ([`GroundTruthKernel::detect`]); every copy gives the same bits.
 pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<GroundTruth> {
+    ground_truth_with_kernel(desc, scene, accel, GroundTruthKernel::detect())
+}
+
+/// Which compiled copy of the pupil-model row loop runs. The copies differ only in the vector
+/// instructions the compiler may use: Rust never fuses a multiply and an add nor reorders float
+/// operations, so their layers are the same bits (tests/sweep_stack.rs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GroundTruthKernel {
+    /// Baseline x86-64 (SSE2) or whatever the target is.
+    Portable,
+    /// AVX2 (4 f64 lanes).
+    Avx2,
+    /// AVX-512F (8 f64 lanes).
+    Avx512,
+}
+
+impl GroundTruthKernel {
+    /// The widest copy this CPU runs; [`crate::render::PORTABLE_ENV`] set forces the portable
+    /// one (A/B timings, as for the render loop).
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::env::var_os(crate::render::PORTABLE_ENV).is_some() {
+                GroundTruthKernel::Portable
+            } else if std::is_x86_feature_detected!("avx512f") {
+                GroundTruthKernel::Avx512
+            } else if std::is_x86_feature_detected!("avx2") {
+                GroundTruthKernel::Avx2
+            } else {
+                GroundTruthKernel::Portable
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            GroundTruthKernel::Portable
+        }
+    }
+
+    /// Every copy this CPU can run, portable first.
+    pub fn available() -> Vec<Self> {
+        let mut v = vec![GroundTruthKernel::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                v.push(GroundTruthKernel::Avx2);
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                v.push(GroundTruthKernel::Avx512);
+            }
+        }
+        v
+    }
+
+    /// Whether this CPU runs the copy.
+    fn runs_here(self) -> bool {
+        Self::available().contains(&self)
+    }
+}
+
+/// [`ground_truth`] with a chosen row-loop copy (the test that all copies agree; A/B timings).
+/// A copy this CPU lacks is an error, not undefined behaviour.
+pub fn ground_truth_with_kernel(desc: &CameraDesc, scene: &Scene, accel: &Accel, kernel: GroundTruthKernel) -> Result<GroundTruth> {
     // (An integrator's own test, without building its light sampler.)
     let any_alpha = scene.materials.iter().any(|m| m.has_alpha());
     let visible = |r: &Ray| if any_alpha { first_visible_distance(scene, accel, r) } else { accel.intersect(r).map(|h| h.t) };
@@ -143,37 +206,212 @@ pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<G
         let (depth_mm, coc_px, rms_px, info) = super::traced_truth::traced_layers(&lens, &visible);
         return Ok(GroundTruth { width: desc.grid.width_px, height: desc.grid.height_px, depth_mm, coc_px, traced: Some(TracedGroundTruth { rms_px, info }) });
     }
+    if !kernel.runs_here() {
+        return Err(crate::error::Error::invalid("ground-truth kernel", format!("{kernel:?}"), "this CPU lacks its instructions"));
+    }
     let pose = LensPose { rotation: desc.lens_pose.rotation("camera.lens.rotation")? };
     let sensor = SensorPose::new(desc.sensor_distance_mm, desc.sensor_pose.rotation("camera.sensor.rotation")?)?;
     let grid = desc.grid;
     let (w, h) = (grid.width_px as usize, grid.height_px as usize);
     let world = desc.world_from_camera();
-    let camera_from_world = world.inverse();
-    let k = collineation(&desc.lens, &pose);
     let rim = exit_pupil_rim(desc, &pose);
-    let pinhole = desc.lens.is_pinhole();
-    let cap_mm = grid.width_mm().hypot(grid.height_mm());
+    let (e, eh) = pupil_centres(&desc.lens, &pose);
+    let frame = GtFrame {
+        grid,
+        sensor,
+        eh,
+        a_inv: direction_map(1.0 / desc.lens.pupil_magnification, &pose.rotation.0),
+        lens_axis: pose.rotation.axis(),
+        world,
+        camera_from_world: world.inverse(),
+        origin: world.transform_point3(e),
+        k: collineation(&desc.lens, &pose),
+        pinhole: desc.lens.is_pinhole(),
+        rim: RimFrame::new(&rim, &sensor, grid.width_mm().hypot(grid.height_mm())),
+        visible: &visible,
+    };
     let mut depth = vec![DEPTH_MISS; w * h];
     let mut coc = vec![COC_MISS; w * h];
-    depth.par_chunks_mut(w).zip(coc.par_chunks_mut(w)).enumerate().for_each(|(row, (drow, crow))| {
-        for col in 0..w {
-            let s = grid.sensor_from_pixel(col as f64 + 0.5, row as f64 + 0.5);
-            let Ok((e, d)) = chief_ray_for_sensor_point(&desc.lens, &pose, &sensor, s.x, s.y) else { continue };
-            let o = world.transform_point3(e);
-            let dir = world.transform_vector3(d).normalize();
-            let Some(t) = visible(&Ray::new(o.as_vec3(), dir.as_vec3())) else { continue };
-            let t = t as f64;
-            drow[col] = t as f32;
-            if pinhole {
-                crow[col] = 0.0;
-                continue;
-            }
-            let x = camera_from_world.transform_point3(o + dir * t);
-            let xp = k * x.extend(1.0);
-            crow[col] = (blur_diameter_mm(xp, &rim, &sensor, cap_mm) / grid.pixel_pitch_mm) as f32;
-        }
+    depth.par_chunks_mut(w).zip(coc.par_chunks_mut(w)).enumerate().for_each(|(row, (drow, crow))| match kernel {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `runs_here` checked the CPU has AVX2.
+        GroundTruthKernel::Avx2 => unsafe { gt_row_avx2(&frame, row, drow, crow) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `runs_here` checked the CPU has AVX-512F.
+        GroundTruthKernel::Avx512 => unsafe { gt_row_avx512(&frame, row, drow, crow) },
+        _ => gt_row(&frame, row, drow, crow),
     });
     Ok(GroundTruth { width: grid.width_px, height: grid.height_px, depth_mm: depth, coc_px: coc, traced: None })
+}
+
+/// What every pixel of a pupil-model frame shares: hoisted out of the row loop (the chief ray's
+/// pupil centre and direction map, the ray origin, the rim's per-frame terms), with the same
+/// operations left per pixel in the same order, so the same bits as computing them per pixel.
+struct GtFrame<'a, V> {
+    grid: crate::sensor_grid::SensorGrid,
+    sensor: SensorPose,
+    /// Exit-pupil centre Ê (mm, {C}).
+    eh: DVec3,
+    /// `R M_p⁻¹ Rᵀ` (optics::imaging::chief_ray_for_sensor_point's map).
+    a_inv: glam::DMat3,
+    lens_axis: DVec3,
+    world: glam::DMat4,
+    camera_from_world: glam::DMat4,
+    /// The entrance-pupil centre in the world: every chief ray's origin.
+    origin: DVec3,
+    k: glam::DMat4,
+    pinhole: bool,
+    rim: RimFrame,
+    visible: &'a V,
+}
+
+/// The exit-pupil rim of a frame in SoA form with each rim line's pixel-independent terms
+/// ([`rim_images_mm`]'s operations split at the pixel).
+struct RimFrame {
+    rx: [f64; RIM_POINTS],
+    ry: [f64; RIM_POINTS],
+    rz: [f64; RIM_POINTS],
+    /// n·(t − r) per rim point.
+    num: [f64; RIM_POINTS],
+    n: DVec3,
+    /// Rᵢᵀ (sensor_from_camera's matrix).
+    ri_t: glam::DMat3,
+    /// The sensor pivot's z (its x and y are 0: p − t is exact in x and y).
+    pivot_z: f64,
+    cap_mm: f64,
+}
+
+impl RimFrame {
+    /// `rim` has [`RIM_POINTS`] points ([`exit_pupil_rim`]).
+    fn new(rim: &[DVec3], sensor: &SensorPose, cap_mm: f64) -> Self {
+        let (n, t) = (sensor.normal(), sensor.pivot());
+        debug_assert!(rim.len() == RIM_POINTS && t.x == 0.0 && t.y == 0.0);
+        let mut f = RimFrame {
+            rx: [0.0; RIM_POINTS],
+            ry: [0.0; RIM_POINTS],
+            rz: [0.0; RIM_POINTS],
+            num: [0.0; RIM_POINTS],
+            n,
+            ri_t: sensor.rotation.0.transpose(),
+            pivot_z: t.z,
+            cap_mm,
+        };
+        for (i, r) in rim.iter().take(RIM_POINTS).enumerate() {
+            (f.rx[i], f.ry[i], f.rz[i]) = (r.x, r.y, r.z);
+            f.num[i] = n.dot(t - *r);
+        }
+        f
+    }
+
+    /// [`blur_diameter_mm`] of the conjugate `xp`, bit for bit: the same rim projection (glam's
+    /// dot, matrix-vector and vector operations written out in their order; a failed line makes
+    /// the blur the cap whichever point fails first), then the pair maximum.
+    #[inline(always)]
+    fn blur_mm(&self, xp: glam::DVec4) -> f64 {
+        let (mut xs, mut ys) = ([0.0f64; RIM_POINTS], [0.0f64; RIM_POINTS]);
+        let (n, m) = (self.n, &self.ri_t);
+        let mut ok = true;
+        for i in 0..RIM_POINTS {
+            let (rx, ry, rz) = (self.rx[i], self.ry[i], self.rz[i]);
+            let (dx, dy, dz) = (xp.x - xp.w * rx, xp.y - xp.w * ry, xp.z - xp.w * rz);
+            let den = n.x * dx + n.y * dy + n.z * dz;
+            let s = self.num[i] / den;
+            let (px, py, pz) = (rx + dx * s, ry + dy * s, rz + dz * s - self.pivot_z);
+            let qx = m.x_axis.x * px + m.y_axis.x * py + m.z_axis.x * pz;
+            let qy = m.x_axis.y * px + m.y_axis.y * py + m.z_axis.y * pz;
+            let qz = m.x_axis.z * px + m.y_axis.z * py + m.z_axis.z * pz;
+            // `&`, not `&&`: one mask over the lanes instead of a branch per point.
+            ok &= (den.abs() > 1e-300) & qx.is_finite() & qy.is_finite() & qz.is_finite();
+            xs[i] = qx;
+            ys[i] = qy;
+        }
+        if !ok {
+            return self.cap_mm;
+        }
+        max_pair_distance_32(&xs, &ys).min(self.cap_mm)
+    }
+}
+
+/// [`max_pair_distance_mm`] of 32 finite points: the same pair distances (the offset 16 pairs
+/// once, not twice), so the same maximum.
+#[inline(always)]
+fn max_pair_distance_32(xs: &[f64; RIM_POINTS], ys: &[f64; RIM_POINTS]) -> f64 {
+    let (mut xs2, mut ys2) = ([0.0f64; 2 * RIM_POINTS], [0.0f64; 2 * RIM_POINTS]);
+    xs2[..RIM_POINTS].copy_from_slice(xs);
+    xs2[RIM_POINTS..].copy_from_slice(xs);
+    ys2[..RIM_POINTS].copy_from_slice(ys);
+    ys2[RIM_POINTS..].copy_from_slice(ys);
+    let mut acc = [0.0f64; RIM_POINTS];
+    for o in 1..RIM_POINTS / 2 {
+        let (xo, yo) = (&xs2[o..o + RIM_POINTS], &ys2[o..o + RIM_POINTS]);
+        for i in 0..RIM_POINTS {
+            let (dx, dy) = (xs[i] - xo[i], ys[i] - yo[i]);
+            let d = dx * dx + dy * dy;
+            acc[i] = if d > acc[i] { d } else { acc[i] };
+        }
+    }
+    const H: usize = RIM_POINTS / 2;
+    for i in 0..H {
+        let (dx, dy) = (xs[i] - xs[i + H], ys[i] - ys[i + H]);
+        let d = dx * dx + dy * dy;
+        acc[i] = if d > acc[i] { d } else { acc[i] };
+    }
+    let mut best = 0.0f64;
+    for a in acc {
+        best = if a > best { a } else { best };
+    }
+    best.sqrt()
+}
+
+/// One row of a pupil-model ground truth (see [`ground_truth`]); always inlined, so each
+/// `gt_row_*` copy compiles it with its own instructions.
+#[inline(always)]
+fn gt_row<V: Fn(&Ray) -> Option<f32>>(f: &GtFrame<V>, row: usize, drow: &mut [f32], crow: &mut [f32]) {
+    let origin = f.origin.as_vec3();
+    for col in 0..drow.len() {
+        let s = f.grid.sensor_from_pixel(col as f64 + 0.5, row as f64 + 0.5);
+        // optics::imaging::chief_ray_for_sensor_point with its frame constants hoisted.
+        let lh = f.sensor.camera_from_sensor(s.x, s.y) - f.eh;
+        if lh.length_squared() == 0.0 {
+            continue;
+        }
+        let mut d = -(f.a_inv * lh);
+        if d.dot(f.lens_axis) > 0.0 {
+            d = -d;
+        }
+        let d = d.normalize();
+        let dir = f.world.transform_vector3(d).normalize();
+        let Some(t) = (f.visible)(&Ray::new(origin, dir.as_vec3())) else { continue };
+        let t = t as f64;
+        drow[col] = t as f32;
+        if f.pinhole {
+            crow[col] = 0.0;
+            continue;
+        }
+        let x = f.camera_from_world.transform_point3(f.origin + dir * t);
+        let xp = f.k * x.extend(1.0);
+        crow[col] = (f.rim.blur_mm(xp) / f.grid.pixel_pitch_mm) as f32;
+    }
+}
+
+/// [`gt_row`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gt_row_avx2<V: Fn(&Ray) -> Option<f32>>(f: &GtFrame<V>, row: usize, drow: &mut [f32], crow: &mut [f32]) {
+    gt_row(f, row, drow, crow)
+}
+
+/// [`gt_row`] compiled for AVX-512F.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn gt_row_avx512<V: Fn(&Ray) -> Option<f32>>(f: &GtFrame<V>, row: usize, drow: &mut [f32], crow: &mut [f32]) {
+    gt_row(f, row, drow, crow)
 }
 
 // ---------------------------------------------------------------------------------------------
