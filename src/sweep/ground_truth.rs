@@ -140,6 +140,10 @@ pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<G
     ground_truth_with_kernel(desc, scene, accel, GroundTruthKernel::detect())
 }
 
+/// Set to `portable`, `avx2` or `avx512` in the environment, this picks the ground truth's row
+/// loop copy (A/B timings; ignored when the CPU lacks it).
+pub const KERNEL_ENV: &str = "TILTLENS_GROUND_TRUTH_KERNEL";
+
 /// Which compiled copy of the pupil-model row loop runs. The copies differ only in the vector
 /// instructions the compiler may use: Rust never fuses a multiply and an add nor reorders float
 /// operations, so their layers are the same bits (tests/sweep_stack.rs).
@@ -154,9 +158,13 @@ pub enum GroundTruthKernel {
 }
 
 impl GroundTruthKernel {
-    /// The widest copy this CPU runs; [`crate::render::PORTABLE_ENV`] set forces the portable
-    /// one (A/B timings, as for the render loop).
+    /// The widest copy this CPU runs; [`KERNEL_ENV`] names another (one it runs), and
+    /// [`crate::render::PORTABLE_ENV`] set forces the portable one (A/B timings).
     pub fn detect() -> Self {
+        let named = std::env::var(KERNEL_ENV).ok().and_then(|v| Self::available().into_iter().find(|k| k.name() == v));
+        if let Some(k) = named {
+            return k;
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if std::env::var_os(crate::render::PORTABLE_ENV).is_some() {
@@ -172,6 +180,15 @@ impl GroundTruthKernel {
         #[cfg(not(target_arch = "x86_64"))]
         {
             GroundTruthKernel::Portable
+        }
+    }
+
+    /// The copy's name in [`KERNEL_ENV`].
+    pub fn name(self) -> &'static str {
+        match self {
+            GroundTruthKernel::Portable => "portable",
+            GroundTruthKernel::Avx2 => "avx2",
+            GroundTruthKernel::Avx512 => "avx512",
         }
     }
 
@@ -332,35 +349,121 @@ impl RimFrame {
     }
 }
 
-/// [`max_pair_distance_mm`] of 32 finite points: the same pair distances (the offset 16 pairs
-/// once, not twice), so the same maximum.
+/// [`max_pair_distance_mm`] of 32 finite points: the same maximum (see
+/// [`max_pair_distance_32_offsets`]).
 #[inline(always)]
 fn max_pair_distance_32(xs: &[f64; RIM_POINTS], ys: &[f64; RIM_POINTS]) -> f64 {
-    let (mut xs2, mut ys2) = ([0.0f64; 2 * RIM_POINTS], [0.0f64; 2 * RIM_POINTS]);
-    xs2[..RIM_POINTS].copy_from_slice(xs);
-    xs2[RIM_POINTS..].copy_from_slice(xs);
-    ys2[..RIM_POINTS].copy_from_slice(ys);
-    ys2[RIM_POINTS..].copy_from_slice(ys);
-    let mut acc = [0.0f64; RIM_POINTS];
-    for o in 1..RIM_POINTS / 2 {
-        let (xo, yo) = (&xs2[o..o + RIM_POINTS], &ys2[o..o + RIM_POINTS]);
-        for i in 0..RIM_POINTS {
-            let (dx, dy) = (xs[i] - xo[i], ys[i] - yo[i]);
-            let d = dx * dx + dy * dy;
-            acc[i] = if d > acc[i] { d } else { acc[i] };
+    max_pair_distance_32_offsets(xs, ys).0
+}
+
+/// The largest of 32 values, as a tree (the compiler vectorises it; a running maximum it does
+/// not, as it may not reorder a select). No value is NaN, so any order gives the same bits.
+#[inline(always)]
+fn max_of_32(v: &[f64; RIM_POINTS]) -> f64 {
+    let mut a = *v;
+    for n in [16, 8, 4, 2, 1] {
+        for i in 0..n {
+            a[i] = if a[i + n] > a[i] { a[i + n] } else { a[i] };
         }
     }
+    a[0]
+}
+
+/// The largest distance between two of 32 finite points, and the first cyclic offset (2..=16)
+/// whose pairs were measured. The pairs {i, i + o mod 32} of offsets o = 1 and 16 are always
+/// measured (the maximum L of their squared distances is a lower bound of the result); an offset
+/// 2 ≤ o < 16 is skipped when every path i → i+1 → … → i+o along the polygon's edges (lengths
+/// e = √d₁ of the computed squared edges, summed as floats) is at most √L·(1 − 10⁻⁶). Why
+/// that keeps the maximum, bit for bit: the true distance of the pair is at most the path's true
+/// length (triangle inequality), which exceeds the float sum by a relative 19 ulp at most (each
+/// edge ≤ 3 roundings, the sum ≤ 16; for L ≥ 10⁻²⁰⁰ an underflowing square adds an absolute
+/// ≤ 10⁻¹⁶⁰, nothing at this scale), and the pair's computed squared distance exceeds the true
+/// square by 4 roundings at most: so it is below L(1 − 10⁻⁶)² (1 + 50 ulp) < L, and the
+/// maximum over the measured pairs is the maximum over all of them. The paths grow with o (sums
+/// of non-negative terms), so the skipped offsets are 2..first. A circle of 32 points skips
+/// o ≤ 10 (path o·2 sin(π/32) < 2 radii): 7 of the 16 offsets are measured.
+#[inline(always)]
+fn max_pair_distance_32_offsets(xs: &[f64; RIM_POINTS], ys: &[f64; RIM_POINTS]) -> (f64, usize) {
+    const N: usize = RIM_POINTS;
     const H: usize = RIM_POINTS / 2;
+    let (mut xs2, mut ys2) = ([0.0f64; 2 * N], [0.0f64; 2 * N]);
+    xs2[..N].copy_from_slice(xs);
+    xs2[N..].copy_from_slice(xs);
+    ys2[..N].copy_from_slice(ys);
+    ys2[N..].copy_from_slice(ys);
+    // Offset 1 (the edges; every d ≥ 0, so the running maximum from 0 starts at d).
+    let mut acc = [0.0f64; N];
+    let mut e2 = [0.0f64; 2 * N];
+    for i in 0..N {
+        let (dx, dy) = (xs[i] - xs2[i + 1], ys[i] - ys2[i + 1]);
+        let d = dx * dx + dy * dy;
+        acc[i] = d;
+        e2[i] = d.sqrt();
+    }
+    let (lo, hi) = e2.split_at_mut(N);
+    hi.copy_from_slice(lo);
+    // Offset 16: each of its pairs once.
     for i in 0..H {
         let (dx, dy) = (xs[i] - xs[i + H], ys[i] - ys[i + H]);
         let d = dx * dx + dy * dy;
         acc[i] = if d > acc[i] { d } else { acc[i] };
     }
-    let mut best = 0.0f64;
-    for a in acc {
-        best = if a > best { a } else { best };
+    let lower = max_of_32(&acc);
+    let mut first = 2;
+    if lower.is_finite() && lower >= 1e-200 {
+        first = first_long_offset(&e2, lower.sqrt() * (1.0 - 1e-6));
     }
-    best.sqrt()
+    for o in first..H {
+        let (xo, yo) = (&xs2[o..o + N], &ys2[o..o + N]);
+        for i in 0..N {
+            let (dx, dy) = (xs[i] - xo[i], ys[i] - yo[i]);
+            let d = dx * dx + dy * dy;
+            acc[i] = if d > acc[i] { d } else { acc[i] };
+        }
+    }
+    (max_of_32(&acc).sqrt(), first)
+}
+
+/// Extends the paths of offset o − 1 to offset o. (A function, not a closure: an out-of-line
+/// closure is not compiled with the AVX copies' features.)
+#[inline(always)]
+fn add_edge(arc: &mut [f64; RIM_POINTS], e2: &[f64; 2 * RIM_POINTS], o: usize) {
+    let es: &[f64; RIM_POINTS] = e2[o - 1..o - 1 + RIM_POINTS].try_into().expect("o ≤ 32");
+    for i in 0..RIM_POINTS {
+        arc[i] += es[i];
+    }
+}
+
+/// The first offset o in 2..=16 (16: none) with a path i → … → i+o (edge lengths `e2`, the 32
+/// edges twice over) longer than `bound`. The paths of offsets 2..=10 are summed without a look
+/// (a circle's are all short: [`max_pair_distance_32_offsets`]), then looked at per offset; a
+/// shape with a long one among them is walked again from offset 2.
+#[inline(always)]
+fn first_long_offset(e2: &[f64; 2 * RIM_POINTS], bound: f64) -> usize {
+    const N: usize = RIM_POINTS;
+    const LOOK: usize = 10;
+    let mut arc = [0.0f64; N];
+    arc.copy_from_slice(&e2[..N]);
+    for o in 2..=LOOK {
+        add_edge(&mut arc, e2, o);
+    }
+    if max_of_32(&arc) <= bound {
+        for o in LOOK + 1..N / 2 {
+            add_edge(&mut arc, e2, o);
+            if !(max_of_32(&arc) <= bound) {
+                return o;
+            }
+        }
+        return N / 2;
+    }
+    arc.copy_from_slice(&e2[..N]);
+    for o in 2..LOOK {
+        add_edge(&mut arc, e2, o);
+        if !(max_of_32(&arc) <= bound) {
+            return o;
+        }
+    }
+    LOOK
 }
 
 /// One row of a pupil-model ground truth (see [`ground_truth`]); always inlined, so each
@@ -368,6 +471,7 @@ fn max_pair_distance_32(xs: &[f64; RIM_POINTS], ys: &[f64; RIM_POINTS]) -> f64 {
 #[inline(always)]
 fn gt_row<V: Fn(&Ray) -> Option<f32>>(f: &GtFrame<V>, row: usize, drow: &mut [f32], crow: &mut [f32]) {
     let origin = f.origin.as_vec3();
+    let crow = &mut crow[..drow.len()];
     for col in 0..drow.len() {
         let s = f.grid.sensor_from_pixel(col as f64 + 0.5, row as f64 + 0.5);
         // optics::imaging::chief_ray_for_sensor_point with its frame constants hoisted.
@@ -580,3 +684,123 @@ pub fn psf_blur_table(desc: &CameraDesc, depths_mm: &[f64]) -> Result<Option<cra
 
 /// The manifest's words for [`psf_blur_table`].
 pub const PSF_BLUR_DESCRIPTION: &str = "the blur [camera.optics] gives a point at the image centre (the sensor pivot), at each depth_mm (distance from the entrance-pupil centre along the image centre's chief ray, as the ground truth's Z; 32 depths spanning this frame's ground-truth depth range): ee50_radius_px / ee80_radius_px = radii (pixels) of the circles about the point image's centroid holding 50 % / 80 % of its energy, per PSF wavelength, from the camera's own model (crate::psf: aperture shape, wavefront aberrations, diffraction: the exact through-focus PSF of the point's defocus for a disk aperture with m = 0 Zernike terms within 24 waves of defocus (crate::psf::TF_MAX_W020), else the best-focus PSF convolved with the geometric defocus); geometric_coc_px = the geometric blur-ellipse major-axis diameter (the coc_px layer's quantity, circular pupil) at the same depths";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// SplitMix64: deterministic cases without a test crate.
+    struct Rng(u64);
+    impl Rng {
+        fn f64(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn range(&mut self, a: f64, b: f64) -> f64 {
+            a + (b - a) * self.f64()
+        }
+    }
+
+    /// The plain double loop over i < j.
+    fn all_pairs(xs: &[f64; RIM_POINTS], ys: &[f64; RIM_POINTS]) -> f64 {
+        let mut best = 0.0f64;
+        for i in 0..RIM_POINTS {
+            for j in i + 1..RIM_POINTS {
+                best = best.max((xs[i] - xs[j]).powi(2) + (ys[i] - ys[j]).powi(2));
+            }
+        }
+        best.sqrt()
+    }
+
+    /// 70 000 point sets: rim-like ellipses under a projective map (as the sensor sees them),
+    /// random clouds, collinear runs, two tight clusters (paths within 10⁻³ of the farthest
+    /// pair's distance: a bound 2 % too lax gives wrong maxima here),
+    /// circles from 1e-170 to 1e160 (underflowing and overflowing squares), coincident points.
+    /// Every maximum is the double loop's bits, and circles do skip offsets 2..=10.
+    #[test]
+    fn pair_maximum_with_skipped_offsets_equals_all_pairs_bit_for_bit() {
+        let mut rng = Rng(0x6a7e_0013);
+        let (mut skipped, mut circles) = (0usize, 0usize);
+        for case in 0..70_000 {
+            let (mut xs, mut ys) = ([0.0f64; RIM_POINTS], [0.0f64; RIM_POINTS]);
+            let kind = case % 7;
+            let (a, b, rot) = (rng.range(0.01, 5.0), rng.range(0.01, 5.0), rng.range(0.0, 7.0));
+            let (cx, cy) = (rng.range(-20.0, 20.0), rng.range(-20.0, 20.0));
+            let (g, h) = (rng.range(-0.3, 0.3), rng.range(-0.3, 0.3));
+            let scale = 10f64.powf(rng.range(-170.0, 160.0));
+            for k in 0..RIM_POINTS {
+                let phi = std::f64::consts::TAU * k as f64 / RIM_POINTS as f64;
+                let (x, y) = match kind {
+                    0 => (cx + a * phi.cos(), cy + a * phi.sin()),
+                    1 => {
+                        let (u, v) = (a * phi.cos(), b * phi.sin());
+                        let (u, v) = (u * rot.cos() - v * rot.sin(), u * rot.sin() + v * rot.cos());
+                        let w = 1.0 + (g * u + h * v) / (a + b);
+                        (cx + u / w, cy + v / w)
+                    }
+                    2 => (rng.range(-a, a), rng.range(-b, b)),
+                    3 => {
+                        // Out along a line and back, steps random: paths equal distances.
+                        let t = if k <= RIM_POINTS / 2 { k as f64 } else { (RIM_POINTS - k) as f64 + 0.5 };
+                        let t = t + rng.range(-1e-9, 1e-9) * (k % 3) as f64;
+                        (cx + t * rot.cos(), cy + t * rot.sin())
+                    }
+                    4 => (scale * phi.cos(), scale * phi.sin()),
+                    5 => {
+                        // Two tight clusters (points 0..16 and 16..32) a apart: every path
+                        // between them is within a relative 32·spread of the farthest pair,
+                        // which sits at a random offset.
+                        let spread = a * 10f64.powf(rng.range(-9.0, -3.0));
+                        let far = if k < RIM_POINTS / 2 { 0.0 } else { a };
+                        (cx + far + rng.range(0.0, spread), cy + rng.range(0.0, spread))
+                    }
+                    _ => {
+                        let c = if k % 7 == 0 { 1.0 } else { 0.0 };
+                        (cx + c * a * 1e-12, cy)
+                    }
+                };
+                (xs[k], ys[k]) = (x, y);
+            }
+            let (got, first) = max_pair_distance_32_offsets(&xs, &ys);
+            assert_eq!(got.to_bits(), all_pairs(&xs, &ys).to_bits(), "case {case} kind {kind}: {xs:?} {ys:?}");
+            skipped += (first > 2) as usize;
+            if kind == 0 {
+                circles += 1;
+                assert_eq!(first, 11, "circle case {case}");
+            }
+        }
+        assert!(skipped > circles, "offsets skipped in {skipped} sets");
+    }
+
+    /// The per-frame rim terms and the blur of [`RimFrame`] equal [`blur_diameter_mm`] bit for bit,
+    /// caps and failed lines (w = 0, points on the sensor plane) included.
+    #[test]
+    fn rim_frame_blur_equals_blur_diameter_mm() {
+        let mut rng = Rng(0x0b1u64);
+        for case in 0..20_000 {
+            let rot = crate::optics::Rotation::from_tilts_deg(rng.range(-30.0, 30.0), rng.range(-30.0, 30.0)).unwrap();
+            let sensor = SensorPose::new(rng.range(20.0, 60.0), rot).unwrap();
+            let tilt = crate::optics::Rotation::from_tilts_deg(rng.range(-10.0, 10.0), rng.range(-10.0, 10.0)).unwrap().0;
+            let (centre, radius) = (DVec3::new(rng.range(-2.0, 2.0), rng.range(-2.0, 2.0), rng.range(-8.0, 8.0)), rng.range(0.5, 12.0));
+            let rim: Vec<DVec3> = (0..RIM_POINTS)
+                .map(|k| {
+                    let phi = std::f64::consts::TAU * k as f64 / RIM_POINTS as f64;
+                    centre + tilt * DVec3::new(radius * phi.cos(), radius * phi.sin(), 0.0)
+                })
+                .collect();
+            let w = if case % 17 == 0 { 0.0 } else { 1.0 };
+            let mut xp = glam::DVec4::new(rng.range(-5.0, 5.0), rng.range(-5.0, 5.0), rng.range(5.0, 90.0), w);
+            if case % 23 == 0 {
+                // On the sensor plane: every line lands at X' itself (blur 0 up to rounding).
+                xp = sensor.camera_from_sensor(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)).extend(1.0);
+            }
+            let cap_mm = if case % 5 == 0 { rng.range(0.01, 1.0) } else { 1e6 };
+            let want = blur_diameter_mm(xp, &rim, &sensor, cap_mm);
+            let got = RimFrame::new(&rim, &sensor, cap_mm).blur_mm(xp);
+            assert_eq!(got.to_bits(), want.to_bits(), "case {case}");
+        }
+    }
+}
