@@ -15,6 +15,13 @@
 //! Frames with `[camera.optics] model = "traced"` get the real lens's ground truth instead
 //! ([`crate::sweep::traced_truth`]): depth along the real chief ray and the traced spot
 //! (`coc_traced_px`, `rms_traced_px`, in [`GroundTruth::traced`]).
+//!
+//! Speed without changing a bit (README "Speed", "Session 8, the ground truth"): what every
+//! pixel of a frame shares is computed once (the chief ray's pupil centre and direction map, the
+//! ray origin, the rim in SoA form with its n·(t − r) terms), leaving the same operations in the
+//! same order per pixel; the row loop is compiled in portable, AVX2 and AVX-512F copies
+//! ([`GroundTruthKernel`]); the pair search skips the offsets whose pairs provably cannot be
+//! the farthest (`max_pair_distance_32_offsets`).
 
 use crate::accel::{Accel, Ray};
 use crate::integrator::first_visible_distance;
@@ -134,8 +141,8 @@ pub fn exit_pupil_rim(desc: &CameraDesc, pose: &LensPose) -> Vec<DVec3> {
 /// Compute the ground truth of a camera pose against a scene and its BVH. The depth is that of
 /// the first surface the camera sees: alpha-masked texels are passed as the renderer's camera
 /// rays pass them ([`crate::integrator::Integrator::first_visible_distance`], the through-focus probe's rule), so
-/// the layer agrees with the frames' own `Z`. The row loop runs in the widest copy the CPU has
-/// ([`GroundTruthKernel::detect`]); every copy gives the same bits.
+/// the layer agrees with the frames' own `Z`. The row loop runs in the copy
+/// [`GroundTruthKernel::detect`] picks; every copy gives the same bits.
 pub fn ground_truth(desc: &CameraDesc, scene: &Scene, accel: &Accel) -> Result<GroundTruth> {
     ground_truth_with_kernel(desc, scene, accel, GroundTruthKernel::detect())
 }
@@ -158,8 +165,10 @@ pub enum GroundTruthKernel {
 }
 
 impl GroundTruthKernel {
-    /// The widest copy this CPU runs; [`KERNEL_ENV`] names another (one it runs), and
-    /// [`crate::render::PORTABLE_ENV`] set forces the portable one (A/B timings).
+    /// AVX2 where the CPU has it, else portable; [`KERNEL_ENV`] names another (one the CPU
+    /// runs), and [`crate::render::PORTABLE_ENV`] set forces the portable one (A/B timings).
+    /// AVX-512F is not the default: it ran the row loop no faster than AVX2 and the BVH walk
+    /// beside it 1.5x slower (perf samples, README "Speed", "Session 8, the ground truth").
     pub fn detect() -> Self {
         let named = std::env::var(KERNEL_ENV).ok().and_then(|v| Self::available().into_iter().find(|k| k.name() == v));
         if let Some(k) = named {
@@ -167,20 +176,11 @@ impl GroundTruthKernel {
         }
         #[cfg(target_arch = "x86_64")]
         {
-            if std::env::var_os(crate::render::PORTABLE_ENV).is_some() {
-                GroundTruthKernel::Portable
-            } else if std::is_x86_feature_detected!("avx512f") {
-                GroundTruthKernel::Avx512
-            } else if std::is_x86_feature_detected!("avx2") {
-                GroundTruthKernel::Avx2
-            } else {
-                GroundTruthKernel::Portable
+            if std::env::var_os(crate::render::PORTABLE_ENV).is_none() && std::is_x86_feature_detected!("avx2") {
+                return GroundTruthKernel::Avx2;
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            GroundTruthKernel::Portable
-        }
+        GroundTruthKernel::Portable
     }
 
     /// The copy's name in [`KERNEL_ENV`].
