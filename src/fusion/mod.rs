@@ -76,6 +76,35 @@ pub fn fuse(
     measure: FocusMeasure,
     method: FusionMethod,
 ) -> Result<Fused> {
+    let (w, h) = check_stack(frames, coverage, Some(measure), method)?;
+    let maps: Vec<Vec<f32>> = frames.iter().map(|f| focus_measure::focus_map_plane(&f.luminance(), w, h, measure)).collect();
+    Ok(fuse_checked(frames, coverage, &maps, method, w, h))
+}
+
+/// Every frame's focus map ([`focus_map`] of each; frames in parallel, each map as computed
+/// alone), to share between [`fuse_with_maps`] calls and other uses of the same maps.
+pub(crate) fn focus_maps(frames: &[Image], measure: FocusMeasure) -> Result<Vec<Vec<f32>>> {
+    frames.par_iter().map(|f| focus_map(f, measure)).collect()
+}
+
+/// [`fuse`] with the frames' focus maps given (from [`focus_maps`] with the measure `fuse`
+/// would use): the same result without recomputing them. Errors as [`fuse`], and for maps of
+/// the wrong count or length.
+pub(crate) fn fuse_with_maps(frames: &[Image], coverage: Option<&[Vec<f32>]>, maps: &[Vec<f32>], method: FusionMethod) -> Result<Fused> {
+    let (w, h) = check_stack(frames, coverage, None, method)?;
+    if maps.len() != frames.len() {
+        return Err(Error::invalid("fuse.focus_maps", maps.len(), format!("need one map per frame ({})", frames.len())));
+    }
+    for (i, m) in maps.iter().enumerate() {
+        if m.len() != w * h {
+            return Err(Error::invalid(format!("fuse.focus_maps[{i}]"), m.len(), format!("need {} values", w * h)));
+        }
+    }
+    Ok(fuse_checked(frames, coverage, maps, method, w, h))
+}
+
+/// The checks of [`fuse`] (the measure's when given), in its order; returns the frame size.
+fn check_stack(frames: &[Image], coverage: Option<&[Vec<f32>]>, measure: Option<FocusMeasure>, method: FusionMethod) -> Result<(usize, usize)> {
     let first = frames.first().ok_or_else(|| Error::invalid("fuse.frames", 0, "need at least one frame"))?;
     if frames.len() > u16::MAX as usize {
         return Err(Error::invalid("fuse.frames", frames.len(), "at most 65535 frames (index map is u16)"));
@@ -101,32 +130,39 @@ pub fn fuse(
             }
         }
     }
-    measure.validate()?;
+    if let Some(m) = measure {
+        m.validate()?;
+    }
     if let FusionMethod::Pyramid { levels } = method {
         if levels == 0 || levels > 32 {
             return Err(Error::invalid("fuse.method.levels", levels, "must be in [1, 32]"));
         }
     }
+    Ok((w, h))
+}
+
+/// Selection and blend of a checked stack with its focus maps.
+fn fuse_checked(frames: &[Image], coverage: Option<&[Vec<f32>]>, maps: &[Vec<f32>], method: FusionMethod, w: usize, h: usize) -> Fused {
     let cov_of = |k: usize, i: usize| -> f32 { coverage.map_or(1.0, |c| c[k][i].clamp(0.0, 1.0)) };
 
-    // Argmax of coverage-weighted focus; ties go to the lowest index (deterministic).
+    // Argmax of coverage-weighted focus; ties go to the lowest index (deterministic). Pixels in
+    // parallel, frames in order at each pixel: the same comparisons as frame by frame.
     let mut best = vec![f32::NEG_INFINITY; w * h];
     let mut index_map = vec![0u16; w * h];
     let mut max_cov = vec![0.0f32; w * h];
-    for (k, f) in frames.iter().enumerate() {
-        let fm = focus_measure::focus_map_plane(&f.luminance(), w, h, measure);
-        for i in 0..w * h {
+    best.par_iter_mut().zip(index_map.par_iter_mut()).zip(max_cov.par_iter_mut()).enumerate().for_each(|(i, ((b, ix), mc))| {
+        for (k, fm) in maps.iter().enumerate() {
             let c = cov_of(k, i);
             let v = fm[i] * c;
-            if v > best[i] {
-                best[i] = v;
-                index_map[i] = k as u16;
+            if v > *b {
+                *b = v;
+                *ix = k as u16;
             }
-            max_cov[i] = max_cov[i].max(c);
+            *mc = mc.max(c);
         }
-    }
+    });
 
-    let mut image = Image::new(first.width, first.height);
+    let mut image = Image::new(w as u32, h as u32);
     match method {
         FusionMethod::Argmax => {
             image.data.par_iter_mut().enumerate().for_each(|(i, p)| *p = frames[index_map[i] as usize].data[i]);
@@ -146,7 +182,7 @@ pub fn fuse(
         }
     }
     let focus = best.into_iter().map(|v| v.max(0.0)).collect();
-    Ok(Fused { image, index_map, focus, coverage: max_cov })
+    Fused { image, index_map, focus, coverage: max_cov }
 }
 
 /// Replace each frame's uncovered part by the coverage-weighted mean of the stack there.
@@ -219,4 +255,47 @@ pub fn register(
         covs.push(c);
     }
     Ok((imgs, covs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn textured(w: u32, h: u32, phase: f64) -> Image {
+        let mut img = Image::new(w, h);
+        for (i, p) in img.data.iter_mut().enumerate() {
+            let (x, y) = ((i % w as usize) as f64, (i / w as usize) as f64);
+            let v = (0.5 + 0.4 * (x * (0.3 + phase) + y * 0.7 * phase).sin() * (y * 0.2 + phase).cos()) as f32;
+            *p = [v, v * 0.8, 1.0 - v];
+        }
+        img
+    }
+
+    /// Shared focus maps (computed once, frames in parallel) give the same fusion as `fuse`
+    /// computing them itself, for both methods, with partial coverage; and are the maps
+    /// `focus_map` gives frame by frame.
+    #[test]
+    fn fusion_with_shared_focus_maps_equals_fuse() {
+        let (w, h) = (41u32, 29u32);
+        let frames: Vec<Image> = (0..4).map(|k| textured(w, h, 0.2 + 0.15 * k as f64)).collect();
+        let cov: Vec<Vec<f32>> =
+            (0..4).map(|k| (0..(w * h) as usize).map(|i| if (i + 7 * k) % 11 == 0 { 0.0 } else if i % 5 == k { 0.5 } else { 1.0 }).collect()).collect();
+        for measure in [FocusMeasure::default(), FocusMeasure::Tenengrad { window_px: 5 }] {
+            let maps = focus_maps(&frames, measure).unwrap();
+            for (f, m) in frames.iter().zip(&maps) {
+                assert_eq!(*m, focus_map(f, measure).unwrap());
+            }
+            for method in [FusionMethod::Argmax, FusionMethod::Pyramid { levels: 4 }] {
+                let direct = fuse(&frames, Some(&cov), measure, method).unwrap();
+                let shared = fuse_with_maps(&frames, Some(&cov), &maps, method).unwrap();
+                assert_eq!(direct, shared, "{measure:?} {method:?}");
+                assert!(direct.index_map.iter().any(|&k| k != direct.index_map[0]), "the test stack must mix frames");
+            }
+        }
+        let maps = focus_maps(&frames, FocusMeasure::default()).unwrap();
+        assert!(fuse_with_maps(&frames, Some(&cov), &maps[..3], FusionMethod::Argmax).is_err());
+        let mut short = maps.clone();
+        short[2].pop();
+        assert!(fuse_with_maps(&frames, Some(&cov), &short, FusionMethod::Argmax).is_err());
+    }
 }

@@ -22,10 +22,11 @@
 
 use crate::dataset::{self, read_manifest, Manifest, MANIFEST_FILE};
 use crate::error::{Error, Result};
-use crate::fusion::metrics::{mean_in_region, psnr, ssim, Region, ValueSpace};
-use crate::fusion::{focus_map, fuse, register, FocusMeasure, FusionMethod, Resampler};
+use crate::fusion::metrics::{mean_in_region, Reference, Region, ValueSpace};
+use crate::fusion::{focus_map, focus_maps, fuse_with_maps, register, FocusMeasure, FusionMethod, Resampler};
 use crate::output::{read_exr_layers, write_exr_image, write_json, write_png_srgb};
 use crate::raster::Image;
+use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -219,8 +220,10 @@ pub(crate) fn depth_regions(depth: &[f32], gap: f64, min_px: usize) -> Vec<(Vec<
         .collect()
 }
 
-fn quality(a: &Image, pin: &Image) -> Result<Quality> {
-    Ok(Quality { psnr_db: psnr(a, pin, 1.0, ValueSpace::Srgb)?, ssim: ssim(a, pin, 1.0, ValueSpace::Srgb)? })
+/// PSNR and SSIM (sRGB, peak 1) against the pinhole reference, prepared once for all images.
+fn quality(a: &Image, pin: &Reference) -> Result<Quality> {
+    let (psnr_db, ssim) = pin.psnr_ssim(a, 1.0)?;
+    Ok(Quality { psnr_db, ssim })
 }
 
 fn region_mean(map: &[f32], w: u32, h: u32, mask: &[bool]) -> Result<Option<f64>> {
@@ -288,12 +291,16 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
         _ => None,
     };
     let pin_rgb = pinhole.as_ref().map(|p| &p.rgb);
+    let pin_ref = pin_rgb.map(|p| Reference::new(p, ValueSpace::Srgb));
 
-    let stack = Stack { frames: &reg, coverage: &cov, width: w, height: h };
+    // The frames' focus maps, once for every method and the region report.
+    say("focus measure of every registered frame".into());
+    let frame_maps = focus_maps(&reg, opts.measure)?;
+    let stack = Stack { frames: &reg, coverage: &cov, focus_maps: &frame_maps, width: w, height: h };
     let index_path = out_dir.join("index_map.png");
-    let (outputs, fused_images) = fuse_methods(&out_dir, &index_path, &m, &stack, pin_rgb, opts, &say)?;
-    let frames_vs_pinhole = match pin_rgb {
-        Some(p) => Some(reg.iter().map(|f| quality(f, p)).collect::<Result<Vec<_>>>()?),
+    let (outputs, fused_images) = fuse_methods(&out_dir, &index_path, &m, &stack, pin_ref.as_ref(), opts, &say)?;
+    let frames_vs_pinhole = match &pin_ref {
+        Some(p) => Some(reg.par_iter().map(|f| quality(f, p)).collect::<Vec<Result<Quality>>>().into_iter().collect::<Result<Vec<_>>>()?),
         None => None,
     };
 
@@ -333,7 +340,7 @@ fn fuse_methods(
     index_path: &Path,
     m: &Manifest,
     stack: &Stack,
-    pin_rgb: Option<&Image>,
+    pin_ref: Option<&Reference>,
     opts: &FuseOptions,
     say: &dyn Fn(String),
 ) -> Result<(Vec<FusedOutput>, Vec<NamedImage>)> {
@@ -342,17 +349,18 @@ fn fuse_methods(
     for method in &opts.methods {
         let name = method_name(*method);
         say(format!("focus measure + {name} fusion"));
-        let mut fused = fuse(stack.frames, Some(stack.coverage), opts.measure, *method)?;
+        let mut fused = fuse_with_maps(stack.frames, Some(stack.coverage), stack.focus_maps, *method)?;
         crate::fusion::clamp_non_negative(&mut fused.image);
         let exr = out_dir.join(format!("omnifocus_{name}.exr"));
         let png = out_dir.join(format!("omnifocus_{name}.png"));
-        write_exr_image(&exr, &fused.image)?;
-        write_png_srgb(&png, &fused.image)?;
+        let (e, p) = rayon::join(|| write_exr_image(&exr, &fused.image), || write_png_srgb(&png, &fused.image));
+        e?;
+        p?;
         if fused_images.is_empty() {
             // The index map is the same for every method (argmax selection of the focus measure).
             write_index_map(out_dir, index_path, m, &fused)?;
         }
-        let q = match pin_rgb {
+        let q = match pin_ref {
             Some(p) => Some(quality(&fused.image, p)?),
             None => None,
         };
@@ -365,9 +373,9 @@ fn fuse_methods(
 /// Every frame's linear RGB (at the manifest's size) and its homography onto the reference.
 fn read_stack(dir: &Path, m: &Manifest) -> Result<(Vec<Image>, Vec<glam::DMat3>)> {
     let (w, h) = (m.pixel_mapping.width_px, m.pixel_mapping.height_px);
-    let mut frames = Vec::with_capacity(m.frames.len());
-    let mut hs = Vec::with_capacity(m.frames.len());
-    for f in &m.frames {
+    // Frames read in parallel (the EXR decoding of one frame does not fill both cores); the
+    // error reported is the first in frame order, as with a serial read.
+    let read_one = |f: &dataset::FrameEntry| -> Result<Image> {
         let p = dir.join(&f.files.exr);
         if !p.is_file() {
             return Err(Error::io(&p, std::io::Error::new(std::io::ErrorKind::NotFound, format!("frame {} is missing: finish the sweep first (re-run `tiltlens sweep`)", f.index))));
@@ -376,9 +384,11 @@ fn read_stack(dir: &Path, m: &Manifest) -> Result<(Vec<Image>, Vec<glam::DMat3>)
         if (img.width, img.height) != (w, h) {
             return Err(Error::parse(&p, format!("is {}x{}, the manifest says {w}x{h}", img.width, img.height)));
         }
-        frames.push(img);
-        hs.push(dataset::mat3_from_rows(&f.homography.to_reference_px));
-    }
+        Ok(img)
+    };
+    let read: Vec<Result<Image>> = m.frames.par_iter().map(read_one).collect();
+    let frames = read.into_iter().collect::<Result<Vec<_>>>()?;
+    let hs = m.frames.iter().map(|f| dataset::mat3_from_rows(&f.homography.to_reference_px)).collect();
     Ok((frames, hs))
 }
 
@@ -388,10 +398,10 @@ fn write_registered(out_dir: &Path, m: &Manifest, reg: &[Image]) -> Result<()> {
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     let reg_dir = out_dir.join("registered");
     std::fs::create_dir_all(&reg_dir).map_err(|e| Error::io(&reg_dir, e))?;
-    for (f, img) in m.frames.iter().zip(reg) {
-        write_png_srgb(&reg_dir.join(format!("frame_{:03}.png", f.index)), img)?;
-    }
-    Ok(())
+    // Frames in parallel (PNG compression is serial per file); the first failure in frame order.
+    let written: Vec<Result<()>> =
+        m.frames.par_iter().zip(reg).map(|(f, img)| write_png_srgb(&reg_dir.join(format!("frame_{:03}.png", f.index)), img)).collect();
+    written.into_iter().collect()
 }
 
 /// `index_map.png` (the chosen frame per pixel, with a legend strip) and `index_map.json`.
@@ -448,6 +458,8 @@ fn reference_depth(dir: &Path, m: &Manifest, pinhole: Option<&crate::output::Exr
 struct Stack<'a> {
     frames: &'a [Image],
     coverage: &'a [Vec<f32>],
+    /// Each frame's focus map ([`focus_maps`]).
+    focus_maps: &'a [Vec<f32>],
     width: u32,
     height: u32,
 }
@@ -455,16 +467,18 @@ struct Stack<'a> {
 /// Per depth region: its extent and the mean focus of every registered frame, each fused image
 /// and the pinhole reference.
 fn region_reports(depth: &[f32], stack: &Stack, fused_images: &[(String, Image)], pin_rgb: Option<&Image>, measure: FocusMeasure) -> Result<Vec<RegionReport>> {
-    let frame_maps: Vec<Vec<f32>> = stack.frames.iter().map(|f| focus_map(f, measure)).collect::<Result<_>>()?;
-    let fused_maps: Vec<(String, Vec<f32>)> = fused_images.iter().map(|(n, img)| Ok((n.clone(), focus_map(img, measure)?))).collect::<Result<_>>()?;
-    let pin_map = match pin_rgb {
-        Some(p) => Some(focus_map(p, measure)?),
-        None => None,
-    };
+    let frame_maps = stack.focus_maps;
+    // The fused images' and the pinhole's maps side by side (each map as computed alone).
+    let (fused_maps, pin_map) = rayon::join(
+        || fused_images.par_iter().map(|(n, img)| Ok((n.clone(), focus_map(img, measure)?))).collect::<Vec<Result<(String, Vec<f32>)>>>(),
+        || pin_rgb.map(|p| focus_map(p, measure)),
+    );
+    let fused_maps: Vec<(String, Vec<f32>)> = fused_maps.into_iter().collect::<Result<_>>()?;
+    let pin_map = pin_map.transpose()?;
     depth_regions(depth, DEPTH_GAP, MIN_REGION_PX)
         .into_iter()
         .enumerate()
-        .map(|(i, (mask, lo, hi))| region_report(i, &mask, (lo, hi), stack, &frame_maps, &fused_maps, pin_map.as_deref()))
+        .map(|(i, (mask, lo, hi))| region_report(i, &mask, (lo, hi), stack, frame_maps, &fused_maps, pin_map.as_deref()))
         .collect()
 }
 
