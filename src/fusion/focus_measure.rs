@@ -165,8 +165,9 @@ pub(crate) fn convolve_sep(p: &[f32], w: usize, h: usize, kx: &[f32], ky: &[f32]
             let mut acc = 0.0f32;
             let x0 = x as i64 - rx;
             if x0 >= 0 && x0 + kx.len() as i64 <= w as i64 {
-                for (k, kv) in kx.iter().enumerate() {
-                    acc += kv * row[x0 as usize + k];
+                // The same products and additions in tap order, over a slice (no bounds checks).
+                for (kv, v) in kx.iter().zip(&row[x0 as usize..x0 as usize + kx.len()]) {
+                    acc += kv * v;
                 }
             } else {
                 for (k, kv) in kx.iter().enumerate() {

@@ -94,28 +94,39 @@ impl Prepared {
 
 /// SSIM window radius (11 x 11 window).
 const SSIM_R: usize = 5;
+/// SSIM window taps per axis.
+const SSIM_N: usize = 2 * SSIM_R + 1;
 
 /// The normalised 11-tap Gaussian (σ = 1.5) of the SSIM window.
-fn ssim_kernel() -> Vec<f64> {
-    let k: Vec<f64> = (0..=2 * SSIM_R).map(|i| (-((i as f64 - SSIM_R as f64).powi(2)) / (2.0 * 1.5 * 1.5)).exp()).collect();
+fn ssim_kernel() -> [f64; SSIM_N] {
+    let k: Vec<f64> = (0..SSIM_N).map(|i| (-((i as f64 - SSIM_R as f64).powi(2)) / (2.0 * 1.5 * 1.5)).exp()).collect();
     let s: f64 = k.iter().sum();
-    k.iter().map(|v| v / s).collect()
+    let mut g = [0.0; SSIM_N];
+    for (gi, v) in g.iter_mut().zip(&k) {
+        *gi = v / s;
+    }
+    g
 }
 
-/// Valid-region separable filtering of a `w` x `h` plane with `g` (rows in parallel; each output
-/// is the same ordered sum of 11 products as a serial pass).
-fn filter_valid(src: &[f64], w: usize, h: usize, g: &[f64]) -> Vec<f64> {
+/// Valid-region separable filtering of a `w` x `h` plane with `g` (rows in parallel). Each
+/// output is Σ_k g[k]·s[k] summed in k order from the identity of `f64`'s `Sum`, exactly as
+/// `(0..11).map(..).sum()`; the vertical pass adds tap k to a whole row of accumulators at a
+/// time (the same additions per output, in the same order, vectorisable).
+fn filter_valid(src: &[f64], w: usize, h: usize, g: &[f64; SSIM_N]) -> Vec<f64> {
+    let zero: f64 = std::iter::empty::<f64>().sum();
     let (vw, vh) = (w - 2 * SSIM_R, h - 2 * SSIM_R);
     let mut tmp = vec![0.0; vw * h];
-    tmp.par_chunks_mut(vw).enumerate().for_each(|(r, trow)| {
-        for (c, t) in trow.iter_mut().enumerate() {
-            *t = (0..=2 * SSIM_R).map(|k| g[k] * src[r * w + c + k]).sum();
+    tmp.par_chunks_mut(vw).zip(src.par_chunks(w)).for_each(|(trow, srow)| {
+        for (t, win) in trow.iter_mut().zip(srow.windows(SSIM_N)) {
+            *t = g.iter().zip(win).map(|(a, b)| a * b).sum();
         }
     });
-    let mut out = vec![0.0; vw * vh];
+    let mut out = vec![zero; vw * vh];
     out.par_chunks_mut(vw).enumerate().for_each(|(r, orow)| {
-        for (c, o) in orow.iter_mut().enumerate() {
-            *o = (0..=2 * SSIM_R).map(|k| g[k] * tmp[(r + k) * vw + c]).sum();
+        for (k, gk) in g.iter().enumerate() {
+            for (o, t) in orow.iter_mut().zip(&tmp[(r + k) * vw..(r + k + 1) * vw]) {
+                *o += gk * t;
+            }
         }
     });
     out
@@ -128,7 +139,7 @@ struct SsimMoments {
 }
 
 impl SsimMoments {
-    fn new(luma: &[f64], w: usize, h: usize, g: &[f64]) -> SsimMoments {
+    fn new(luma: &[f64], w: usize, h: usize, g: &[f64; SSIM_N]) -> SsimMoments {
         let sq: Vec<f64> = luma.par_iter().map(|v| v * v).collect();
         SsimMoments { mean: filter_valid(luma, w, h, g), mean_sq: filter_valid(&sq, w, h, g) }
     }
@@ -179,7 +190,7 @@ fn check_ssim_size(w: usize, h: usize) -> Result<()> {
 }
 
 /// The SSIM map of prepared `x` against prepared `y` with `y`'s window moments (`w`, `h` checked).
-fn ssim_map_prepared(x: &[f64], y: &[f64], my_y: &SsimMoments, w: usize, h: usize, peak: f64, g: &[f64]) -> (Vec<f64>, usize, usize) {
+fn ssim_map_prepared(x: &[f64], y: &[f64], my_y: &SsimMoments, w: usize, h: usize, peak: f64, g: &[f64; SSIM_N]) -> (Vec<f64>, usize, usize) {
     let c1 = (0.01 * peak).powi(2);
     let c2 = (0.03 * peak).powi(2);
     let (vw, vh) = (w - 2 * SSIM_R, h - 2 * SSIM_R);
@@ -234,7 +245,7 @@ pub(crate) struct Reference<'a> {
     prepared: Prepared,
     /// None when the image is too small for SSIM ([`Reference::psnr_ssim`] then errs like [`ssim`]).
     moments: Option<SsimMoments>,
-    kernel: Vec<f64>,
+    kernel: [f64; SSIM_N],
 }
 
 impl<'a> Reference<'a> {

@@ -169,25 +169,27 @@ fn fuse_checked(frames: &[Image], coverage: Option<&[Vec<f32>]>, maps: &[Vec<f32
         }
         FusionMethod::Pyramid { levels } => {
             let levels = pyramid::usable_levels(w, h, levels);
-            let filled: Vec<Vec<[f32; 3]>> = match coverage {
-                None => frames.iter().map(|f| f.data.clone()).collect(),
-                Some(_) => fill_uncovered(frames, &cov_of, w * h),
-            };
-            let masks: Vec<Vec<f32>> = (0..frames.len())
-                .map(|k| index_map.iter().map(|&j| if j as usize == k { 1.0 } else { 0.0 }).collect())
-                .collect();
-            let fr: Vec<&[[f32; 3]]> = filled.iter().map(|v| v.as_slice()).collect();
-            let ms: Vec<&[f32]> = masks.iter().map(|v| v.as_slice()).collect();
-            image.data = pyramid::blend(&fr, &ms, w, h, levels);
+            // Each frame's filled copy and selection mask made when the blend takes it: one
+            // frame's planes alive at a time instead of the whole stack's.
+            let mean = coverage.map(|_| covered_mean(frames, &cov_of, w * h));
+            let stack = frames.iter().enumerate().map(|(k, f)| {
+                let filled = match &mean {
+                    None => f.data.clone(),
+                    Some(mean) => fill_uncovered(f, k, mean, &cov_of),
+                };
+                let mask: Vec<f32> = index_map.par_iter().map(|&j| if j as usize == k { 1.0 } else { 0.0 }).collect();
+                (filled, mask)
+            });
+            image.data = pyramid::blend_owned(stack, w, h, levels);
         }
     }
     let focus = best.into_iter().map(|v| v.max(0.0)).collect();
     Fused { image, index_map, focus, coverage: max_cov }
 }
 
-/// Replace each frame's uncovered part by the coverage-weighted mean of the stack there.
-fn fill_uncovered(frames: &[Image], cov_of: &(dyn Fn(usize, usize) -> f32 + Sync), n: usize) -> Vec<Vec<[f32; 3]>> {
-    let mean: Vec<[f32; 3]> = (0..n)
+/// The coverage-weighted mean of the stack at every pixel (0 where no frame covers it).
+fn covered_mean(frames: &[Image], cov_of: &(dyn Fn(usize, usize) -> f32 + Sync), n: usize) -> Vec<[f32; 3]> {
+    (0..n)
         .into_par_iter()
         .map(|i| {
             let (mut s, mut c) = ([0.0f32; 3], 0.0f32);
@@ -203,20 +205,18 @@ fn fill_uncovered(frames: &[Image], cov_of: &(dyn Fn(usize, usize) -> f32 + Sync
                 [0.0; 3]
             }
         })
-        .collect();
-    frames
-        .iter()
+        .collect()
+}
+
+/// Frame `k` with its uncovered part replaced by the stack's covered mean there.
+fn fill_uncovered(f: &Image, k: usize, mean: &[[f32; 3]], cov_of: &(dyn Fn(usize, usize) -> f32 + Sync)) -> Vec<[f32; 3]> {
+    f.data
+        .par_iter()
         .enumerate()
-        .map(|(k, f)| {
-            f.data
-                .par_iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    let c = cov_of(k, i);
-                    let m = mean[i];
-                    [c * p[0] + (1.0 - c) * m[0], c * p[1] + (1.0 - c) * m[1], c * p[2] + (1.0 - c) * m[2]]
-                })
-                .collect()
+        .map(|(i, p)| {
+            let c = cov_of(k, i);
+            let m = mean[i];
+            [c * p[0] + (1.0 - c) * m[0], c * p[1] + (1.0 - c) * m[1], c * p[2] + (1.0 - c) * m[2]]
         })
         .collect()
 }

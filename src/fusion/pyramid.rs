@@ -158,12 +158,16 @@ pub fn laplacian_pyramid<T: Px>(base: Level<T>, levels: usize) -> Vec<Level<T>> 
     let g = gaussian_pyramid(base, levels);
     let n = g.len();
     let mut out = Vec::with_capacity(n);
-    for k in 0..n - 1 {
-        let up = expand(&g[k + 1], g[k].width, g[k].height);
-        let data = g[k].data.iter().zip(&up.data).map(|(a, b)| a.sub(*b)).collect();
-        out.push(Level { width: g[k].width, height: g[k].height, data });
+    let mut g = g.into_iter();
+    let mut fine = g.next().expect("pyramid has a level");
+    for coarse in g {
+        // G_k − EXPAND(G_{k+1}) written over G_k (no new plane per level).
+        let up = expand(&coarse, fine.width, fine.height);
+        fine.data.par_iter_mut().zip(&up.data).for_each(|(a, b)| *a = a.sub(*b));
+        out.push(fine);
+        fine = coarse;
     }
-    out.push(g[n - 1].clone());
+    out.push(fine);
     out
 }
 
@@ -171,9 +175,10 @@ pub fn laplacian_pyramid<T: Px>(base: Level<T>, levels: usize) -> Vec<Level<T>> 
 pub fn reconstruct<T: Px>(lap: &[Level<T>]) -> Level<T> {
     let mut cur = lap.last().expect("non-empty pyramid").clone();
     for l in lap.iter().rev().skip(1) {
-        let up = expand(&cur, l.width, l.height);
-        let data = l.data.iter().zip(&up.data).map(|(a, b)| a.add(*b)).collect();
-        cur = Level { width: l.width, height: l.height, data };
+        let mut up = expand(&cur, l.width, l.height);
+        // l + EXPAND(cur), summed into the expanded plane.
+        up.data.par_iter_mut().zip(&l.data).for_each(|(u, a)| *u = a.add(*u));
+        cur = up;
     }
     cur
 }
@@ -182,11 +187,17 @@ pub fn reconstruct<T: Px>(lap: &[Level<T>]) -> Level<T> {
 /// Laplacian level k is Σ_f Gauss_k(weight_f) · Lap_k(frame_f) / Σ_f Gauss_k(weight_f).
 /// Frames are processed one at a time, so memory is two pyramids plus one frame's.
 pub fn blend<T: Px>(frames: &[&[T]], weights: &[&[f32]], w: usize, h: usize, levels: usize) -> Vec<T> {
+    blend_owned(frames.iter().zip(weights).map(|(f, wt)| (f.to_vec(), wt.to_vec())), w, h, levels)
+}
+
+/// [`blend`] of (frame, weight map) pairs handed over one at a time and consumed: no copy of
+/// each plane, and only one frame's planes alive at once however they are produced.
+pub(crate) fn blend_owned<T: Px>(stack: impl Iterator<Item = (Vec<T>, Vec<f32>)>, w: usize, h: usize, levels: usize) -> Vec<T> {
     let mut num: Vec<Level<T>> = Vec::new();
     let mut den: Vec<Level<f32>> = Vec::new();
-    for (f, wt) in frames.iter().zip(weights) {
-        let lap = laplacian_pyramid(Level { width: w, height: h, data: f.to_vec() }, levels);
-        let gw = gaussian_pyramid(Level { width: w, height: h, data: wt.to_vec() }, levels);
+    for (f, wt) in stack {
+        let lap = laplacian_pyramid(Level { width: w, height: h, data: f }, levels);
+        let gw = gaussian_pyramid(Level { width: w, height: h, data: wt }, levels);
         if num.is_empty() {
             num = lap.iter().map(|l| Level { width: l.width, height: l.height, data: vec![T::ZERO; l.data.len()] }).collect();
             den = gw.iter().map(|l| Level { width: l.width, height: l.height, data: vec![0.0; l.data.len()] }).collect();

@@ -74,9 +74,12 @@ fn kernel(r: Resampler, t: f64) -> f64 {
     }
 }
 
+/// Taps along one axis: first source index (unclamped), up to 6 weights, their count.
+type Taps = (i64, [f64; 6], usize);
+
 /// Taps along one axis: first source index (unclamped) and up to 6 weights summing to one.
 /// `u` is the continuous coordinate in index space (pixel centre of index i at u = i).
-fn taps(r: Resampler, u: f64) -> (i64, [f64; 6], usize) {
+fn taps(r: Resampler, u: f64) -> Taps {
     let n = 2 * r.radius();
     let base = u.floor() as i64 - (r.radius() as i64 - 1);
     let mut w = [0.0; 6];
@@ -131,14 +134,20 @@ fn box_inside(c: f64, len: f64) -> f64 {
     (hi - lo).clamp(0.0, 1.0)
 }
 
-/// Sample `src` at continuous pixel coordinates (x, y) (centres at half-integers), clamp to edge.
-pub(crate) fn sample(src: &Image, x: f64, y: f64, r: Resampler) -> [f32; 3] {
-    let (w, h) = (src.width as i64, src.height as i64);
-    if w == 0 || h == 0 {
+/// Sample `src` at continuous pixel coordinates (x, y) (centres at half-integers), clamp to edge:
+/// what [`warp_homography`] does at each pixel, with the taps computed afresh (the test oracle
+/// of its cached y taps).
+#[cfg(test)]
+fn sample(src: &Image, x: f64, y: f64, r: Resampler) -> [f32; 3] {
+    if src.width == 0 || src.height == 0 {
         return [0.0; 3];
     }
-    let (bx, wx, nx) = taps(r, x - 0.5);
-    let (by, wy, ny) = taps(r, y - 0.5);
+    sample_taps(src, taps(r, x - 0.5), taps(r, y - 0.5))
+}
+
+/// [`sample`] with the taps of x − 1/2 and y − 1/2 given (`src` not empty).
+fn sample_taps(src: &Image, (bx, wx, nx): Taps, (by, wy, ny): Taps) -> [f32; 3] {
+    let (w, h) = (src.width as i64, src.height as i64);
     let mut acc = [0.0f64; 3];
     if bx >= 0 && by >= 0 && bx + nx as i64 <= w && by + ny as i64 <= h {
         // Interior: no clamping.
@@ -214,11 +223,19 @@ pub fn warp_homography(
     let mut out = Image::new(out_w, out_h);
     let mut cov = vec![0.0f32; ow * oh];
     let (sw, sh) = (src.width as f64, src.height as f64);
+    if src.width == 0 || src.height == 0 {
+        // Every destination pixel is uncovered (box_inside of an empty axis is 0).
+        return Ok((out, cov));
+    }
     out.data
         .par_chunks_mut(ow.max(1))
         .zip(cov.par_chunks_mut(ow.max(1)))
         .enumerate()
         .for_each(|(row, (orow, crow))| {
+            // The y taps of the last pixel, by the bits of its y: when the homography's source y
+            // depends on the row only (no shear, e.g. a tilt about the x axis) a row computes
+            // them once; the same y gives the same taps, so nothing else changes.
+            let mut y_taps: Option<(u64, Taps)> = None;
             for col in 0..ow {
                 let p = DVec3::new(col as f64 + 0.5, row as f64 + 0.5, 1.0);
                 let q = src_from_dst * p;
@@ -234,7 +251,15 @@ pub fn warp_homography(
                     continue;
                 }
                 crow[col] = cv as f32;
-                orow[col] = sample(src, x, y, resampler);
+                let ty = match y_taps {
+                    Some((bits, t)) if bits == y.to_bits() => t,
+                    _ => {
+                        let t = taps(resampler, y - 0.5);
+                        y_taps = Some((y.to_bits(), t));
+                        t
+                    }
+                };
+                orow[col] = sample_taps(src, taps(resampler, x - 0.5), ty);
             }
         });
     Ok((out, cov))
@@ -256,6 +281,37 @@ pub(crate) fn check_image(key: &str, img: &Image) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The warp's per-row reuse of the y taps changes nothing: every pixel equals a fresh
+    /// `sample` at its source point (bits of the f32 values), for a shear-free homography
+    /// (source y per row, the reuse taken) and a general one (reuse rarely possible).
+    #[test]
+    fn warp_equals_fresh_per_pixel_samples() {
+        let (w, h) = (40u32, 30u32);
+        let mut src = Image::new(w, h);
+        for (i, p) in src.data.iter_mut().enumerate() {
+            let (x, y) = ((i % w as usize) as f32, (i / w as usize) as f32);
+            *p = [(x * 0.37).sin() + y * 0.01, (y * 0.23).cos(), ((x + y) * 0.11).sin()];
+        }
+        let rows = |r: [[f64; 3]; 3]| DMat3::from_cols_array_2d(&r).transpose();
+        let tilt = rows([[1.003, -2e-6, -1.3], [0.0, 1.003, 3.5], [0.0, -4.6e-4, 1.0]]);
+        let general = rows([[0.98, 0.03, 0.7], [-0.02, 1.01, -1.2], [1e-4, -2e-4, 1.0]]);
+        for (name, m) in [("tilt", tilt), ("general", general)] {
+            for r in [Resampler::Lanczos3, Resampler::Bicubic, Resampler::Bilinear] {
+                let (out, cov) = warp_homography(&src, m, w + 3, h - 2, r).unwrap();
+                let inv = m.inverse();
+                let mut covered = 0;
+                for (i, (p, c)) in out.data.iter().zip(&cov).enumerate() {
+                    let q = inv * DVec3::new((i % (w as usize + 3)) as f64 + 0.5, (i / (w as usize + 3)) as f64 + 0.5, 1.0);
+                    let (x, y) = (q.x / q.z, q.y / q.z);
+                    let expect = if *c > 0.0 { sample(&src, x, y, r) } else { [0.0; 3] };
+                    covered += usize::from(*c > 0.0);
+                    assert_eq!(p.map(f32::to_bits), expect.map(f32::to_bits), "{name} {r:?} pixel {i}");
+                }
+                assert!(covered > 600, "{name}: {covered} covered pixels");
+            }
+        }
+    }
 
     #[test]
     fn fast_lanczos_taps_match_the_kernel() {

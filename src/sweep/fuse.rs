@@ -299,6 +299,9 @@ pub fn fuse_dataset(dir: &Path, out: Option<&Path>, opts: &FuseOptions) -> Resul
     let stack = Stack { frames: &reg, coverage: &cov, focus_maps: &frame_maps, width: w, height: h };
     let index_path = out_dir.join("index_map.png");
     let (outputs, fused_images) = fuse_methods(&out_dir, &index_path, &m, &stack, pin_ref.as_ref(), opts, &say)?;
+    if pin_ref.is_some() {
+        say("registered frames against the pinhole (PSNR, SSIM)".into());
+    }
     let frames_vs_pinhole = match &pin_ref {
         Some(p) => Some(reg.par_iter().map(|f| quality(f, p)).collect::<Vec<Result<Quality>>>().into_iter().collect::<Result<Vec<_>>>()?),
         None => None,
