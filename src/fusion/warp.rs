@@ -142,11 +142,48 @@ fn sample(src: &Image, x: f64, y: f64, r: Resampler) -> [f32; 3] {
     if src.width == 0 || src.height == 0 {
         return [0.0; 3];
     }
-    sample_taps(src, taps(r, x - 0.5), taps(r, y - 0.5))
+    sample_taps_any(src, taps(r, x - 0.5), taps(r, y - 0.5))
 }
 
-/// [`sample`] with the taps of x − 1/2 and y − 1/2 given (`src` not empty).
-fn sample_taps(src: &Image, (bx, wx, nx): Taps, (by, wy, ny): Taps) -> [f32; 3] {
+/// [`sample`] with the taps of x − 1/2 and y − 1/2 given (`src` not empty). Interior points of
+/// the three kernels take a loop of fixed length (unrolled by the compiler; the same products
+/// and additions in the same order as [`sample_taps_any`]).
+fn sample_taps(src: &Image, tx: Taps, ty: Taps) -> [f32; 3] {
+    let (w, h) = (src.width as i64, src.height as i64);
+    let ((bx, wx, nx), (by, wy, ny)) = (tx, ty);
+    if bx >= 0 && by >= 0 && bx + nx as i64 <= w && by + ny as i64 <= h {
+        let (bx, by, wu) = (bx as usize, by as usize, w as usize);
+        match (nx, ny) {
+            (6, 6) => return sample_interior::<6>(src, bx, by, wu, &wx, &wy),
+            (4, 4) => return sample_interior::<4>(src, bx, by, wu, &wx, &wy),
+            (2, 2) => return sample_interior::<2>(src, bx, by, wu, &wx, &wy),
+            _ => {}
+        }
+    }
+    sample_taps_any(src, tx, ty)
+}
+
+/// The interior case of [`sample_taps_any`] for `N` x `N` taps.
+#[inline(always)]
+fn sample_interior<const N: usize>(src: &Image, bx: usize, by: usize, wu: usize, wx: &[f64; 6], wy: &[f64; 6]) -> [f32; 3] {
+    let mut acc = [0.0f64; 3];
+    for (j, &wyj) in wy.iter().enumerate().take(N) {
+        let row: &[[f32; 3]; N] = src.data[(by + j) * wu + bx..][..N].try_into().expect("a slice of N pixels");
+        let mut racc = [0.0f64; 3];
+        for (p, &wxi) in row.iter().zip(&wx[..N]) {
+            racc[0] += wxi * p[0] as f64;
+            racc[1] += wxi * p[1] as f64;
+            racc[2] += wxi * p[2] as f64;
+        }
+        acc[0] += wyj * racc[0];
+        acc[1] += wyj * racc[1];
+        acc[2] += wyj * racc[2];
+    }
+    [acc[0] as f32, acc[1] as f32, acc[2] as f32]
+}
+
+/// Any taps, clamped to the edge where the support leaves the image (`src` not empty).
+fn sample_taps_any(src: &Image, (bx, wx, nx): Taps, (by, wy, ny): Taps) -> [f32; 3] {
     let (w, h) = (src.width as i64, src.height as i64);
     let mut acc = [0.0f64; 3];
     if bx >= 0 && by >= 0 && bx + nx as i64 <= w && by + ny as i64 <= h {
