@@ -12,6 +12,8 @@ echo "== Rust tests (cargo test --release) =="
 cargo build --release
 echo "== clippy (every target, -D warnings) =="
 bash .ci/clippy.sh
+echo "== the SIMD hot loops call no intrinsic out of line (objdump) =="
+bash .ci/hot_loop_calls.sh target/release/tiltlens
 cargo test --release --no-fail-fast 2>&1 | tee target/rust-tests.log
 
 echo "== Mitsuba 3 reference: environment =="

@@ -551,15 +551,16 @@ impl PupilCamera {
         }
         let (e, d, w, ok) = self.fast_ray(L::from_array(col), L::from_array(row), L::from_array(pupil_u), L::from_array(pupil_v));
         let bits = L::mask_bits(ok);
-        let (e, d, w) = (e.map(L::to_array), d.map(L::to_array), w.to_array());
-        std::array::from_fn(|i| {
+        let (e, d, w) = ([e[0].to_array(), e[1].to_array(), e[2].to_array()], [d[0].to_array(), d[1].to_array(), d[2].to_array()], w.to_array());
+        let ray = |i: usize| {
             (bits >> i & 1 != 0).then(|| CameraRay {
                 origin: DVec3::new(e[0][i], e[1][i], e[2][i]),
                 direction: DVec3::new(d[0][i], d[1][i], d[2][i]),
                 weight: w[i],
                 channel: None,
             })
-        })
+        };
+        [ray(0), ray(1), ray(2), ray(3)]
     }
 
     /// The geometric camera's ray (the fast maps, `FastMaps`) in lanes: origin e, unit
@@ -581,8 +582,7 @@ impl PupilCamera {
                 irradiance_weight_lanes(v, f.sensor_normal, f.axis, self.irradiance_norm)
             }
         };
-        let finite = |v: [L; 3]| L::and(L::and(v[0].finite(), v[1].finite()), v[2].finite());
-        let ok = L::and(L::and(ok_line, ok_weight), L::and(weight.finite(), L::and(finite(d), finite(e))));
+        let ok = L::and(L::and(ok_line, ok_weight), L::and(weight.finite(), L::and(finite3(d), finite3(e))));
         (e, d, weight, ok)
     }
 
@@ -625,14 +625,13 @@ fn line_into_scene(x: DVec4, e: DVec3, axis: DVec3) -> Option<DVec3> {
 #[inline(always)]
 fn line_into_scene_lanes<L: F64Lanes>(x: [L; 4], e: [L; 3], axis: DVec3) -> ([L; 3], L::Mask) {
     let d = [x[0].sub(x[3].mul(e[0])), x[1].sub(x[3].mul(e[1])), x[2].sub(x[3].mul(e[2]))];
-    let along = L::dot(d, axis.to_array().map(L::splat));
+    let along = L::dot(d, splat3(axis));
     // A NaN in `d` makes `along` NaN (rejected here); an infinite one survives to the normalised
     // direction as a NaN (inf · 0), which every caller rejects with its finiteness test.
     let ok = along.abs().gt(L::splat(1e-300));
     let flip = along.gt(L::splat(0.0));
-    // Written out, not `array::map`: its closure body would be compiled inside core's generic
-    // `try_map`, without the AVX2 caller's target features, and reached by a call (perf: 9 % of
-    // a card frame in out-of-line `_mm256_xor_pd`/`_mm256_blendv_pd`).
+    // Written out, not `array::map` (see [`affine`]; perf: 9 % of a card frame in out-of-line
+    // `_mm256_xor_pd`/`_mm256_blendv_pd` called from core's `try_map`).
     let d = [L::select(flip, d[0].neg(), d[0]), L::select(flip, d[1].neg(), d[1]), L::select(flip, d[2].neg(), d[2])];
     let recip = L::splat(1.0).div(L::dot(d, d).sqrt());
     ([d[0].mul(recip), d[1].mul(recip), d[2].mul(recip)], ok)
@@ -641,7 +640,27 @@ fn line_into_scene_lanes<L: F64Lanes>(x: [L; 4], e: [L; 3], axis: DVec3) -> ([L;
 /// `o + a·s + b·t` per component, in glam's order ((o + a s) + b t): the camera's affine maps.
 #[inline(always)]
 fn affine<L: F64Lanes, const N: usize>(o: [f64; N], a: [f64; N], b: [f64; N], s: L, t: L) -> [L; N] {
-    std::array::from_fn(|i| L::splat(o[i]).add(L::splat(a[i]).mul(s)).add(L::splat(b[i]).mul(t)))
+    // A loop, not `array::from_fn`: a closure's body is compiled inside core's generic code,
+    // without the AVX2 caller's target features, and was left there as a call (a merge that
+    // changed nothing here made the card frame 1.33x slower: three out-of-line
+    // `core::array::try_from_fn` in `render_row_avx2`). The same goes for `array::map`.
+    let mut out = [L::splat(0.0); N];
+    for i in 0..N {
+        out[i] = L::splat(o[i]).add(L::splat(a[i]).mul(s)).add(L::splat(b[i]).mul(t));
+    }
+    out
+}
+
+/// The lanes where all three components are finite (a function, not a closure: see [`affine`]).
+#[inline(always)]
+fn finite3<L: F64Lanes>(v: [L; 3]) -> L::Mask {
+    L::and(L::and(v[0].finite(), v[1].finite()), v[2].finite())
+}
+
+/// A vector's components in lanes (written out: see [`affine`]).
+#[inline(always)]
+fn splat3<L: F64Lanes>(v: DVec3) -> [L; 3] {
+    [L::splat(v.x), L::splat(v.y), L::splat(v.z)]
 }
 
 /// The irradiance weight `norm · cosθ_s · cosθ_p / r²` of the image-side ray `v` (exit-pupil
@@ -657,8 +676,8 @@ fn irradiance_weight(v: DVec3, sensor_normal: DVec3, axis: DVec3, norm: f64) -> 
 fn irradiance_weight_lanes<L: F64Lanes>(v: [L; 3], sensor_normal: DVec3, axis: DVec3, norm: f64) -> (L, L::Mask) {
     let r2 = L::dot(v, v);
     let inv_r = L::splat(1.0).div(r2.sqrt());
-    let cos_s = L::dot(v, sensor_normal.to_array().map(L::splat)).abs().mul(inv_r);
-    let cos_p = L::dot(v, axis.to_array().map(L::splat)).mul(inv_r);
+    let cos_s = L::dot(v, splat3(sensor_normal)).abs().mul(inv_r);
+    let cos_p = L::dot(v, splat3(axis)).mul(inv_r);
     let ok = L::and(r2.gt(L::splat(0.0)), cos_p.gt(L::splat(0.0)));
     (L::splat(norm).mul(cos_s).mul(cos_p).div(r2), ok)
 }
