@@ -169,17 +169,24 @@ fn sample_interior<const N: usize>(src: &Image, bx: usize, by: usize, wu: usize,
     let mut acc = [0.0f64; 3];
     for (j, &wyj) in wy.iter().enumerate().take(N) {
         let row: &[[f32; 3]; N] = src.data[(by + j) * wu + bx..][..N].try_into().expect("a slice of N pixels");
-        let mut racc = [0.0f64; 3];
-        for (p, &wxi) in row.iter().zip(&wx[..N]) {
-            racc[0] += wxi * p[0] as f64;
-            racc[1] += wxi * p[1] as f64;
-            racc[2] += wxi * p[2] as f64;
-        }
-        acc[0] += wyj * racc[0];
-        acc[1] += wyj * racc[1];
-        acc[2] += wyj * racc[2];
+        add_weighted_row(&mut acc, wyj, row, &wx[..N]);
     }
     [acc[0] as f32, acc[1] as f32, acc[2] as f32]
+}
+
+/// `acc += wy · Σ wx[i] · row[i]` per channel, the row's sum first (the order both interior
+/// paths use; inlined, a fixed-length row keeps its fixed trip count).
+#[inline(always)]
+fn add_weighted_row(acc: &mut [f64; 3], wy: f64, row: &[[f32; 3]], wx: &[f64]) {
+    let mut racc = [0.0f64; 3];
+    for (p, &wxi) in row.iter().zip(wx) {
+        racc[0] += wxi * p[0] as f64;
+        racc[1] += wxi * p[1] as f64;
+        racc[2] += wxi * p[2] as f64;
+    }
+    acc[0] += wy * racc[0];
+    acc[1] += wy * racc[1];
+    acc[2] += wy * racc[2];
 }
 
 /// Any taps, clamped to the edge where the support leaves the image (`src` not empty).
@@ -191,15 +198,7 @@ fn sample_taps_any(src: &Image, (bx, wx, nx): Taps, (by, wy, ny): Taps) -> [f32;
         let (bx, by, wu) = (bx as usize, by as usize, w as usize);
         for (j, &wyj) in wy.iter().enumerate().take(ny) {
             let row = &src.data[(by + j) * wu + bx..(by + j) * wu + bx + nx];
-            let mut racc = [0.0f64; 3];
-            for (p, &wxi) in row.iter().zip(&wx[..nx]) {
-                racc[0] += wxi * p[0] as f64;
-                racc[1] += wxi * p[1] as f64;
-                racc[2] += wxi * p[2] as f64;
-            }
-            acc[0] += wyj * racc[0];
-            acc[1] += wyj * racc[1];
-            acc[2] += wyj * racc[2];
+            add_weighted_row(&mut acc, wyj, row, &wx[..nx]);
         }
         return [acc[0] as f32, acc[1] as f32, acc[2] as f32];
     }
