@@ -77,8 +77,7 @@ pub fn fuse(
     method: FusionMethod,
 ) -> Result<Fused> {
     let (w, h) = check_stack(frames, coverage, Some(measure), method)?;
-    let maps: Vec<Vec<f32>> = frames.iter().map(|f| focus_measure::focus_map_plane(&f.luminance(), w, h, measure)).collect();
-    Ok(fuse_checked(frames, coverage, &maps, method, w, h))
+    Ok(fuse_checked(frames, coverage, &focus_maps(frames, measure)?, method, w, h))
 }
 
 /// Every frame's focus map ([`focus_map`] of each; frames in parallel, each map as computed
